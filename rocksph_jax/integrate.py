@@ -1,0 +1,200 @@
+"""Time integration: one pure `step`, and `simulate`, a jittable `lax.scan` driver.
+
+Kick-drift-kick leapfrog with dt = CFL h / (c_l + max |v|) fixed per run (Params.dt_s):
+
+    v_half = v_n + dt/2 a_n
+    u_{n+1} = u_n + dt (v_half + XSPH correction)          (neighbour rebuild if needed)
+    rates at x_{n+1} from v_half -> rho, stress, damage, plastic strain at n+1
+    a_{n+1} = internal (eq. 15) + platen contact / m
+    v_{n+1} = v_half + dt/2 a_{n+1}
+
+The XSPH correction used in the drift is the one computed in the previous step's force pass
+(one pair pass per step instead of two; it lags by one step, which a smoothing term tolerates).
+
+`simulate(model, params, state, n_steps)` scans `n_steps // record_every` records of
+`record_every` steps each and returns the final state and a `Record` of per-record values:
+platen forces are averaged over each record interval (penalty contact rings step to step).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rocksph_jax import contact, neighbours, physics
+from rocksph_jax.loading import platen_displacement, platen_velocity
+from rocksph_jax.materials.mixed import constitutive_update
+from rocksph_jax.state import FAIL_NONE, Model, Params, State
+
+__all__ = ["Record", "step", "simulate", "initial_state", "cell_grid", "rebuild_neighbours"]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Record:
+    """One row of the recorded curve per field, each of shape (n_records,) (SI, tension +
+    inside; the I/O layer converts). Forces per unit thickness (N/m), energies J/m."""
+
+    time_s: jax.Array
+    top_disp_m: jax.Array
+    top_force_n_m: jax.Array  # compressive reaction of the top platen, interval mean
+    bottom_force_n_m: jax.Array
+    top_shear_n_m: jax.Array
+    lateral_strain: jax.Array  # (u_x right edge - u_x left edge) / width, tension +
+    kinetic_energy_j_m: jax.Array
+    external_work_j_m: jax.Array
+    max_speed_m_s: jax.Array
+    finite: jax.Array  # bool: every carried float finite at the record
+
+
+def cell_grid(model: Model) -> neighbours.CellGrid:
+    margin = max(model.grid_margin_m, 2 * model.cutoff_m)
+    return neighbours.CellGrid.around_box(
+        model.width_m, model.height_m, model.cutoff_m, model.cell_capacity, margin
+    )
+
+
+def rebuild_neighbours(model: Model, X0, u, previous=None) -> neighbours.NeighbourList:
+    return neighbours.build(
+        X0, u, model.cutoff_m, model.neighbour_capacity, cell_grid(model), previous
+    )
+
+
+def _maybe_rebuild(model: Model, state: State, u: jax.Array) -> neighbours.NeighbourList:
+    return jax.lax.cond(
+        neighbours.needs_rebuild(state.nbrs, u, model.skin_m),
+        lambda: rebuild_neighbours(model, state.X0, u, state.nbrs),
+        lambda: state.nbrs,
+    )
+
+
+def _forces(model: Model, params: Params, state: State, pairs, v, sigma_eff, time_s):
+    """Total acceleration (N, 2) and platen reactions at the state's positions."""
+    acc = physics.acceleration(model, params, pairs, v, state.rho, state.mass_kg_m, sigma_eff)
+    if not model.platens:
+        zero = jnp.zeros((), acc.dtype)
+        return acc, (zero, zero, zero)
+    pf = contact.platen_forces(model, params, state.positions, v, state.mass_kg_m, time_s)
+    acc = acc + pf.force / state.mass_kg_m[:, None]
+    return acc, (pf.top_n, pf.bottom_n, pf.top_t)
+
+
+@partial(jax.named_call, name="sph_step")
+def step(model: Model, params: Params, state: State, xsph_dv: jax.Array):
+    """Advance one time step. Returns (state, xsph_dv, (top_n, bottom_n, top_t))."""
+    dt = params.dt_s
+    v_half = state.v + 0.5 * dt * state.acc
+    u = state.u + dt * (v_half + xsph_dv)
+    nbrs = _maybe_rebuild(model, state, u)
+    state = state.replace(u=u, nbrs=nbrs, step=state.step + 1)
+    time_s = state.step.astype(dt.dtype) * dt
+
+    pairs = physics.pair_geometry(model, state.X0, u, nbrs)
+    grad_v = physics.velocity_gradient(
+        pairs, v_half, state.mass_kg_m, state.rho, model.gradient_correction
+    )
+    rho = state.rho + dt * physics.density_rate(pairs, v_half, state.mass_kg_m)
+    sigma, sigma_eff, eps_p, dcbrt, fail = constitutive_update(
+        model, params, state.sigma, state.eps_p, state.damage_cbrt, state.fail_mode, grad_v, dt
+    )
+    state = state.replace(rho=rho, sigma=sigma, eps_p=eps_p, damage_cbrt=dcbrt, fail_mode=fail)
+    acc, reactions = _forces(model, params, state, pairs, v_half, sigma_eff, time_s)
+    v = v_half + 0.5 * dt * acc
+    if model.xsph:
+        xsph_dv = physics.xsph_correction(pairs, v_half, rho, state.mass_kg_m, params.xsph_eps)
+    speed = platen_velocity(time_s, params.platen_speed_m_s, params.ramp_time_s)
+    work = state.work_j_m + (reactions[0] * speed * dt if model.platens else 0.0)
+    state = state.replace(v=v, acc=acc, work_j_m=work)
+    return state, xsph_dv, reactions
+
+
+def _record(model: Model, params: Params, state: State, sums) -> Record:
+    dt = params.dt_s
+    t = state.step.astype(dt.dtype) * dt
+    w = state.edge_weight
+    ux = state.u[:, 0]
+    right = jnp.sum(w[:, 1] * ux) / jnp.maximum(jnp.sum(w[:, 1]), 1.0)
+    left = jnp.sum(w[:, 0] * ux) / jnp.maximum(jnp.sum(w[:, 0]), 1.0)
+    v2 = jnp.sum(state.v * state.v, axis=1)
+    floats = [state.u, state.v, state.sigma, state.rho]
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in floats]))
+    disp = platen_displacement(t, params.platen_speed_m_s, params.ramp_time_s)
+    return Record(
+        time_s=t,
+        top_disp_m=disp if model.platens else jnp.zeros_like(t),
+        top_force_n_m=sums[0] / model.record_every,
+        bottom_force_n_m=sums[1] / model.record_every,
+        top_shear_n_m=sums[2] / model.record_every,
+        lateral_strain=(right - left) / model.width_m,
+        kinetic_energy_j_m=0.5 * jnp.sum(state.mass_kg_m * v2),
+        external_work_j_m=state.work_j_m,
+        max_speed_m_s=jnp.sqrt(jnp.max(v2)),
+        finite=finite,
+    )
+
+
+def simulate(model: Model, params: Params, state: State, n_steps: int,
+             xsph_dv: jax.Array | None = None):
+    """Run `n_steps` (a multiple of model.record_every) steps with `lax.scan`.
+
+    Pure and jittable (`jax.jit(simulate, static_argnums=(0, 3))`); differentiable w.r.t.
+    `params`. Returns (final_state, final_xsph_dv, Record with n_steps // record_every rows).
+    """
+    if n_steps % model.record_every:
+        raise ValueError(
+            f"n_steps = {n_steps} must be a multiple of numerics.record_every = "
+            f"{model.record_every}"
+        )
+    if xsph_dv is None:
+        xsph_dv = jnp.zeros_like(state.v)
+
+    def one_step(carry, _):
+        st, dv = carry
+        st, dv, reactions = step(model, params, st, dv)
+        return (st, dv), jnp.stack(reactions)
+
+    def one_record(carry, _):
+        carry, reactions = jax.lax.scan(one_step, carry, None, length=model.record_every)
+        return carry, _record(model, params, carry[0], jnp.sum(reactions, axis=0))
+
+    (state, xsph_dv), rec = jax.lax.scan(
+        one_record, (state, xsph_dv), None, length=n_steps // model.record_every
+    )
+    return state, xsph_dv, rec
+
+
+def initial_state(model: Model, params: Params, X0, edge_weight, v0=None, sigma0=None) -> State:
+    """State at rest (or with velocities v0 (N, 2), stresses sigma0 (N, 4)) on the lattice X0."""
+    dt = model.jnp_dtype
+    X0 = jnp.asarray(np.asarray(X0), dt)
+    n = X0.shape[0]
+    u = jnp.zeros_like(X0)
+    rho = jnp.full((n,), params.density_kg_m3, dt)
+    mass = rho * model.dx_m**2
+    v = jnp.zeros_like(X0) if v0 is None else jnp.asarray(v0, dt)
+    sigma = jnp.zeros((n, 4), dt) if sigma0 is None else jnp.asarray(sigma0, dt)
+    state = State(
+        X0=X0,
+        u=u,
+        v=v,
+        acc=jnp.zeros_like(X0),
+        rho=rho,
+        sigma=sigma,
+        eps_p=jnp.zeros((n,), dt),
+        damage_cbrt=jnp.zeros((n,), dt),
+        fail_mode=jnp.full((n,), FAIL_NONE, jnp.int32),
+        mass_kg_m=mass,
+        edge_weight=jnp.asarray(np.asarray(edge_weight), dt),
+        nbrs=rebuild_neighbours(model, X0, u),
+        step=jnp.zeros((), jnp.int32),
+        work_j_m=jnp.zeros((), dt),
+    )
+    if sigma0 is not None:  # acceleration of a pre-stressed state
+        pairs = physics.pair_geometry(model, X0, u, state.nbrs)
+        acc, _ = _forces(model, params, state, pairs, v, sigma, jnp.zeros((), dt))
+        state = state.replace(acc=acc)
+    return state

@@ -1,0 +1,148 @@
+"""Fixed-radius neighbour search: cell list by sort, dense (N, K) table with a mask, sticky overflow.
+
+The build runs inside jit. Particles are binned into square cells of side >= cutoff on a fixed
+grid (`CellGrid`, static); a stable sort by cell id gives each cell a contiguous run of particles
+(`cell_capacity` slots are read per cell). For every particle the 3 x 3 block of cells around it
+is scanned, candidates within `cutoff` are kept, and the first K of them fill row i of the table.
+
+Never a silently dropped neighbour: if a cell holds more than `cell_capacity` particles or a
+particle has more than K neighbours, `overflow` is set (sticky: it stays set until the host
+rebuilds with larger capacities) and `max_count` / `max_cell_count` tell the host what is needed.
+Padded slots hold the particle's own index with `mask = False`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["CellGrid", "NeighbourList", "build", "needs_rebuild", "brute_force"]
+
+
+@dataclasses.dataclass(frozen=True)
+class CellGrid:
+    """Static binning grid: origin (m), cell side (m), counts. Particles outside are clamped into
+    the border cells (still found; crowding there shows up as a cell overflow)."""
+
+    origin_x: float
+    origin_y: float
+    cell_m: float
+    nx: int
+    ny: int
+    cell_capacity: int
+
+    @staticmethod
+    def around_box(width_m: float, height_m: float, cutoff_m: float, cell_capacity: int,
+                   margin_m: float = 0.0) -> CellGrid:
+        """Grid covering [-margin, width + margin] x [-margin, height + margin] plus one cell."""
+        cell = cutoff_m
+        nx = int(math.ceil((width_m + 2 * margin_m) / cell)) + 2
+        ny = int(math.ceil((height_m + 2 * margin_m) / cell)) + 2
+        return CellGrid(-margin_m - cell, -margin_m - cell, cell, nx, ny, cell_capacity)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class NeighbourList:
+    """Dense neighbour table. idx, mask: (N, K); u_ref: (N, 2) displacement at the last build (m).
+
+    overflow: () bool, sticky. max_count: () int32, the largest neighbour count found by any
+    build. max_cell_count: () int32, the fullest cell seen. n_builds: () int32.
+    """
+
+    idx: jax.Array
+    mask: jax.Array
+    u_ref: jax.Array
+    overflow: jax.Array
+    max_count: jax.Array
+    max_cell_count: jax.Array
+    n_builds: jax.Array
+
+    @property
+    def capacity(self) -> int:
+        return self.idx.shape[1]
+
+
+def _cell_coords(pos: jax.Array, grid: CellGrid) -> tuple[jax.Array, jax.Array]:
+    cx = jnp.floor((pos[:, 0] - grid.origin_x) / grid.cell_m).astype(jnp.int32)
+    cy = jnp.floor((pos[:, 1] - grid.origin_y) / grid.cell_m).astype(jnp.int32)
+    return jnp.clip(cx, 0, grid.nx - 1), jnp.clip(cy, 0, grid.ny - 1)
+
+
+def _pair_d2(X0: jax.Array, u: jax.Array, i: jax.Array, j: jax.Array) -> jax.Array:
+    """Squared distance with pair vectors formed as X0_ij + u_ij (keeps float32 digits)."""
+    d = (X0[i] - X0[j]) + (u[i] - u[j])
+    return jnp.sum(d * d, axis=-1)
+
+
+@jax.named_call
+def build(X0: jax.Array, u: jax.Array, cutoff_m: float, capacity: int, grid: CellGrid,
+          previous: NeighbourList | None = None) -> NeighbourList:
+    """Build the (N, capacity) table for positions X0 + u (both (N, 2), m)."""
+    n = X0.shape[0]
+    C = grid.cell_capacity
+    pos = X0 + u
+    cx, cy = _cell_coords(pos, grid)
+    cell_id = cx * grid.ny + cy
+    order = jnp.argsort(cell_id, stable=True).astype(jnp.int32)
+    sorted_ids = cell_id[order]
+    all_cells = jnp.arange(grid.nx * grid.ny, dtype=jnp.int32)
+    start = jnp.searchsorted(sorted_ids, all_cells, side="left").astype(jnp.int32)
+    count = jnp.searchsorted(sorted_ids, all_cells, side="right").astype(jnp.int32) - start
+
+    offs = jnp.array([(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1)], dtype=jnp.int32)
+    ncx = cx[:, None] + offs[None, :, 0]  # (N, 9)
+    ncy = cy[:, None] + offs[None, :, 1]
+    inside = (ncx >= 0) & (ncx < grid.nx) & (ncy >= 0) & (ncy < grid.ny)
+    ncell = jnp.where(inside, ncx * grid.ny + ncy, 0)
+    slot = jnp.arange(C, dtype=jnp.int32)
+    pos_in_sorted = start[ncell][:, :, None] + slot[None, None, :]  # (N, 9, C)
+    valid = inside[:, :, None] & (slot[None, None, :] < count[ncell][:, :, None])
+    cand = order[jnp.clip(pos_in_sorted, 0, n - 1)].reshape(n, 9 * C)
+    valid = valid.reshape(n, 9 * C)
+    rows = jnp.arange(n, dtype=jnp.int32)
+    d2 = _pair_d2(X0, u, rows[:, None], cand)
+    valid = valid & (cand != rows[:, None]) & (d2 < cutoff_m * cutoff_m)
+
+    n_found = jnp.sum(valid, axis=1)
+    k = min(capacity, 9 * C)
+    score = jnp.where(valid, 9 * C - jnp.arange(9 * C, dtype=jnp.int32)[None, :], -1)
+    _, take = jax.lax.top_k(score, k)
+    idx = jnp.take_along_axis(cand, take, axis=1)
+    mask = jnp.take_along_axis(valid, take, axis=1)
+    if k < capacity:  # the table is wider than what the cells can hold: pad
+        pad = capacity - k
+        idx = jnp.concatenate([idx, jnp.zeros((n, pad), jnp.int32)], axis=1)
+        mask = jnp.concatenate([mask, jnp.zeros((n, pad), bool)], axis=1)
+    idx = jnp.where(mask, idx, rows[:, None])
+
+    max_count = jnp.max(n_found).astype(jnp.int32)
+    max_cell = jnp.max(count).astype(jnp.int32)
+    overflow = (max_count > capacity) | (max_cell > C)
+    if previous is not None:
+        overflow = overflow | previous.overflow
+        max_count = jnp.maximum(max_count, previous.max_count)
+        max_cell = jnp.maximum(max_cell, previous.max_cell_count)
+        n_builds = previous.n_builds + 1
+    else:
+        n_builds = jnp.array(1, jnp.int32)
+    return NeighbourList(idx, mask, u, overflow, max_count, max_cell, n_builds)
+
+
+def needs_rebuild(nbrs: NeighbourList, u: jax.Array, skin_m: float) -> jax.Array:
+    """True when some particle moved more than skin/2 since the last build."""
+    d = u - nbrs.u_ref
+    return jnp.max(jnp.sum(d * d, axis=1)) > (0.5 * skin_m) ** 2
+
+
+def brute_force(positions, cutoff_m: float) -> list[set[int]]:
+    """Reference O(N^2) search on the host (numpy), for tests."""
+    import numpy as np
+
+    p = np.asarray(positions, dtype=np.float64)
+    d2 = np.sum((p[:, None, :] - p[None, :, :]) ** 2, axis=-1)
+    np.fill_diagonal(d2, np.inf)
+    return [set(np.nonzero(row < cutoff_m**2)[0].tolist()) for row in d2]

@@ -1,0 +1,184 @@
+"""SPH rates on the dense (N, K) neighbour table: gathers and masked row sums, no scatters.
+
+* `pair_geometry`: pair vectors x_ij = X0_ij + u_ij, safe distances, W and grad_i W.
+* `velocity_gradient` and `density_rate` (continuity, paper eq. 4).
+* `acceleration`: momentum with Monaghan artificial viscosity and Monaghan/Gray artificial
+  stress (paper eqs. 13-16), on the damage-weakened stress.
+* `xsph_correction`: XSPH with the sign that smooths (DESIGN; the paper's eq. 17 flips it).
+
+Shapes: N particles, K neighbour slots. Units SI. Stress (N, 4) = (xx, yy, xy, zz), tension +.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from rocksph_jax import kernels
+from rocksph_jax.neighbours import NeighbourList
+from rocksph_jax.state import XX, XY, YY, Model, Params
+
+__all__ = [
+    "Pairs",
+    "pair_geometry",
+    "velocity_gradient",
+    "density_rate",
+    "acceleration",
+    "xsph_correction",
+    "artificial_stress_tensor",
+]
+
+AV_ETA2 = 0.01  # eta^2 / h^2 in the viscosity denominator
+ART_STRESS_EXPONENT = 4
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Pairs:
+    """Per-pair geometry. idx, mask (N, K); rij (N, K, 2) = x_i - x_j (m); r (N, K) safe norm;
+    w (N, K) kernel (1/m^2), zero on padded slots; gw (N, K, 2) grad_i W (1/m^3), zero there."""
+
+    idx: jax.Array
+    mask: jax.Array
+    rij: jax.Array
+    r: jax.Array
+    w: jax.Array
+    gw: jax.Array
+
+
+def _gather(a: jax.Array, idx: jax.Array) -> jax.Array:
+    return a[idx]
+
+
+@jax.named_call
+def pair_geometry(model: Model, X0: jax.Array, u: jax.Array, nbrs: NeighbourList) -> Pairs:
+    h = model.h_m
+    idx, mask = nbrs.idx, nbrs.mask
+    rij = (X0[:, None, :] - X0[idx]) + (u[:, None, :] - u[idx])
+    r2 = jnp.sum(rij * rij, axis=-1)
+    ok = mask & (r2 > 0)
+    # double where: padded slots (r = 0) never reach sqrt or a division
+    r = jnp.sqrt(jnp.where(ok, r2, h * h))
+    w = jnp.where(ok, kernels.w(r, h), 0.0)
+    gw = jnp.where(ok[..., None], kernels.grad_w(rij, r, h), 0.0)
+    return Pairs(idx, ok, rij, r, w, gw)
+
+
+@jax.named_call
+def velocity_gradient(pairs: Pairs, v: jax.Array, mass: jax.Array, rho: jax.Array,
+                      corrected: bool = True) -> jax.Array:
+    """grad_v[i, a, b] = dv_a/dx_b (N, 2, 2), 1/s.
+
+    Plain SPH: sum_j (m_j / rho_j) (v_j - v_i)_a dW_ij/dx_i^b. With `corrected` (default) the
+    kernel-gradient correction (Randles-Libersky / Bonet-Lok) right-multiplies by B_i^-1, with
+    B_i = sum_j (m_j / rho_j) (x_j - x_i) (x) grad_i W_ij, so a linear velocity field has the exact
+    gradient also at free surfaces and flaw faces, where plain SPH's kernel deficiency would
+    soften the boundary layer. The momentum equation is untouched, so momentum stays conserved.
+    """
+    vol_j = (mass / rho)[pairs.idx]  # (N, K)
+    dv = v[pairs.idx] - v[:, None, :]  # (N, K, 2)
+    grad = jnp.einsum("nk,nka,nkb->nab", vol_j, dv, pairs.gw)
+    if not corrected:
+        return grad
+    B = jnp.einsum("nk,nka,nkb->nab", vol_j, -pairs.rij, pairs.gw)
+    det = B[:, 0, 0] * B[:, 1, 1] - B[:, 0, 1] * B[:, 1, 0]
+    ok = jnp.abs(det) > 0.05  # isolated or nearly collinear neighbourhoods: plain SPH
+    inv_det = 1.0 / jnp.where(ok, det, 1.0)
+    Binv = jnp.stack(
+        [jnp.stack([B[:, 1, 1], -B[:, 0, 1]], -1), jnp.stack([-B[:, 1, 0], B[:, 0, 0]], -1)], -2
+    ) * inv_det[:, None, None]
+    eye = jnp.eye(2, dtype=grad.dtype)
+    Binv = jnp.where(ok[:, None, None], Binv, eye)
+    return jnp.einsum("nac,ncb->nab", grad, Binv)
+
+
+@jax.named_call
+def density_rate(pairs: Pairs, v: jax.Array, mass: jax.Array) -> jax.Array:
+    """Continuity: drho_i/dt = sum_j m_j (v_i - v_j) . grad_i W_ij; (N,) kg/m^3/s."""
+    dv = v[:, None, :] - v[pairs.idx]
+    return jnp.sum(mass[pairs.idx] * jnp.sum(dv * pairs.gw, axis=-1), axis=1)
+
+
+def _principal_map(a, b, d, f, fprime):
+    """Apply scalar f to the eigenvalues of the symmetric 2x2 [[a, b], [b, d]] (batched).
+
+    Written with a divided difference so equal eigenvalues are safe (double where)."""
+    mean = 0.5 * (a + d)
+    half = 0.5 * (a - d)
+    rad2 = half * half + b * b
+    tiny = 1e-12 * (a * a + d * d + b * b) + 1e-30
+    ok = rad2 > tiny
+    rad = jnp.sqrt(jnp.where(ok, rad2, 1.0))
+    lp, lm = mean + rad, mean - rad
+    fp, fm = f(lp), f(lm)
+    dd = jnp.where(ok, (fp - fm) / (2.0 * rad), fprime(mean))
+    iso = 0.5 * (fp + fm)
+    return iso + dd * half, iso - dd * half, dd * b
+
+
+def artificial_stress_tensor(sigma: jax.Array, rho: jax.Array, eps: jax.Array) -> jax.Array:
+    """Monaghan/Gray artificial stress R_i (N, 3) = (xx, yy, xy) in Pa m^6/kg^2 units of
+    sigma/rho^2: in principal axes R = -eps sigma_p / rho^2 for tensile sigma_p, else 0."""
+    rxx, ryy, rxy = _principal_map(
+        sigma[:, XX],
+        sigma[:, YY],
+        sigma[:, XY],
+        lambda s: jnp.maximum(s, 0.0),
+        lambda s: (s > 0).astype(s.dtype),
+    )
+    scale = -eps / (rho * rho)
+    return jnp.stack([rxx, ryy, rxy], axis=-1) * scale[:, None]
+
+
+def _pair_stress(sig_over_rho2: jax.Array, idx: jax.Array) -> jax.Array:
+    """S_ij = sigma_i/rho_i^2 + sigma_j/rho_j^2 for (N, 3) in-plane components -> (N, K, 3)."""
+    return sig_over_rho2[:, None, :] + sig_over_rho2[idx]
+
+
+def _contract(s3: jax.Array, gw: jax.Array) -> jax.Array:
+    """(S . gw)_a for symmetric S given as (..., 3) = (xx, yy, xy)."""
+    fx = s3[..., 0] * gw[..., 0] + s3[..., 2] * gw[..., 1]
+    fy = s3[..., 2] * gw[..., 0] + s3[..., 1] * gw[..., 1]
+    return jnp.stack([fx, fy], axis=-1)
+
+
+@jax.named_call
+def acceleration(model: Model, params: Params, pairs: Pairs, v: jax.Array, rho: jax.Array,
+                 mass: jax.Array, sigma_eff: jax.Array) -> jax.Array:
+    """Internal acceleration (N, 2), m/s^2 (eq. 15), without contact forces."""
+    idx = pairs.idx
+    s_plane = sigma_eff[:, :3]
+    s_over = s_plane / (rho * rho)[:, None]
+    S = _pair_stress(s_over, idx)  # (N, K, 3)
+
+    if model.artificial_stress:
+        R = artificial_stress_tensor(sigma_eff, rho, params.artificial_stress_eps)
+        w_dx = kernels.w(jnp.asarray(model.dx_m, rho.dtype), model.h_m)
+        f = (pairs.w / w_dx) ** ART_STRESS_EXPONENT
+        S = S + f[..., None] * (R[:, None, :] + R[idx])
+
+    force = _contract(S, pairs.gw)  # (N, K, 2)
+
+    # Monaghan artificial viscosity: only approaching pairs
+    h = model.h_m
+    vij = v[:, None, :] - v[idx]
+    vr = jnp.sum(vij * pairs.rij, axis=-1)
+    phi = h * jnp.minimum(vr, 0.0) / (pairs.r * pairs.r + AV_ETA2 * h * h)
+    rho_bar = 0.5 * (rho[:, None] + rho[idx])
+    c = params.p_wave_speed_m_s
+    pi_ij = (-params.av_alpha * c * phi + params.av_beta * phi * phi) / rho_bar
+    force = force - pi_ij[..., None] * pairs.gw
+
+    return jnp.sum(mass[idx][..., None] * force, axis=1)
+
+
+@jax.named_call
+def xsph_correction(pairs: Pairs, v: jax.Array, rho: jax.Array, mass: jax.Array,
+                    eps: jax.Array) -> jax.Array:
+    """XSPH velocity correction (N, 2): -eps sum_j (m_j / rho_ij) (v_i - v_j) W_ij."""
+    idx = pairs.idx
+    rho_bar = 0.5 * (rho[:, None] + rho[idx])
+    vij = v[:, None, :] - v[idx]
+    return -eps * jnp.sum((mass[idx] / rho_bar * pairs.w)[..., None] * vij, axis=1)

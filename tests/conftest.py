@@ -1,0 +1,5 @@
+"""Session-wide JAX configuration: float64 available (tests choose dtypes explicitly)."""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
