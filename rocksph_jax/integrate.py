@@ -44,7 +44,7 @@ class Record:
     top_force_n_m: jax.Array  # compressive reaction of the top platen, interval mean
     bottom_force_n_m: jax.Array
     top_shear_n_m: jax.Array
-    lateral_strain: jax.Array  # (u_x right edge - u_x left edge) / width, tension +
+    lateral_strain: jax.Array  # (u_x right - u_x left edge column) / their distance, tension +
     kinetic_energy_j_m: jax.Array
     external_work_j_m: jax.Array
     max_speed_m_s: jax.Array
@@ -84,11 +84,11 @@ def _forces(model: Model, params: Params, state: State, pairs, v, sigma_eff, tim
 
 
 @partial(jax.named_call, name="sph_step")
-def step(model: Model, params: Params, state: State, xsph_dv: jax.Array):
-    """Advance one time step. Returns (state, xsph_dv, (top_n, bottom_n, top_t))."""
+def step(model: Model, params: Params, state: State):
+    """Advance one time step. Returns (state, (top_n, bottom_n, top_t)) platen reactions (N/m)."""
     dt = params.dt_s
     v_half = state.v + 0.5 * dt * state.acc
-    u = state.u + dt * (v_half + xsph_dv)
+    u = state.u + dt * (v_half + state.xsph_dv)
     nbrs = _maybe_rebuild(model, state, u)
     state = state.replace(u=u, nbrs=nbrs, step=state.step + 1)
     time_s = state.step.astype(dt.dtype) * dt
@@ -104,21 +104,21 @@ def step(model: Model, params: Params, state: State, xsph_dv: jax.Array):
     state = state.replace(rho=rho, sigma=sigma, eps_p=eps_p, damage_cbrt=dcbrt, fail_mode=fail)
     acc, reactions = _forces(model, params, state, pairs, v_half, sigma_eff, time_s)
     v = v_half + 0.5 * dt * acc
+    xsph_dv = state.xsph_dv
     if model.xsph:
         xsph_dv = physics.xsph_correction(pairs, v_half, rho, state.mass_kg_m, params.xsph_eps)
     speed = platen_velocity(time_s, params.platen_speed_m_s, params.ramp_time_s)
     work = state.work_j_m + (reactions[0] * speed * dt if model.platens else 0.0)
-    state = state.replace(v=v, acc=acc, work_j_m=work)
-    return state, xsph_dv, reactions
+    state = state.replace(v=v, acc=acc, xsph_dv=xsph_dv, work_j_m=work)
+    return state, reactions
 
 
 def _record(model: Model, params: Params, state: State, sums) -> Record:
     dt = params.dt_s
     t = state.step.astype(dt.dtype) * dt
-    w = state.edge_weight
-    ux = state.u[:, 0]
-    right = jnp.sum(w[:, 1] * ux) / jnp.maximum(jnp.sum(w[:, 1]), 1.0)
-    left = jnp.sum(w[:, 0] * ux) / jnp.maximum(jnp.sum(w[:, 0]), 1.0)
+    w = state.edge_weight / jnp.maximum(jnp.sum(state.edge_weight, axis=0), 1.0)
+    right, left = w[:, 1] @ state.u[:, 0], w[:, 0] @ state.u[:, 0]
+    gauge = w[:, 1] @ state.X0[:, 0] - w[:, 0] @ state.X0[:, 0]  # between edge-column centres
     v2 = jnp.sum(state.v * state.v, axis=1)
     floats = [state.u, state.v, state.sigma, state.rho]
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in floats]))
@@ -129,7 +129,7 @@ def _record(model: Model, params: Params, state: State, sums) -> Record:
         top_force_n_m=sums[0] / model.record_every,
         bottom_force_n_m=sums[1] / model.record_every,
         top_shear_n_m=sums[2] / model.record_every,
-        lateral_strain=(right - left) / model.width_m,
+        lateral_strain=(right - left) / jnp.where(gauge > 0, gauge, model.width_m),
         kinetic_energy_j_m=0.5 * jnp.sum(state.mass_kg_m * v2),
         external_work_j_m=state.work_j_m,
         max_speed_m_s=jnp.sqrt(jnp.max(v2)),
@@ -137,34 +137,27 @@ def _record(model: Model, params: Params, state: State, sums) -> Record:
     )
 
 
-def simulate(model: Model, params: Params, state: State, n_steps: int,
-             xsph_dv: jax.Array | None = None):
+def simulate(model: Model, params: Params, state: State, n_steps: int):
     """Run `n_steps` (a multiple of model.record_every) steps with `lax.scan`.
 
     Pure and jittable (`jax.jit(simulate, static_argnums=(0, 3))`); differentiable w.r.t.
-    `params`. Returns (final_state, final_xsph_dv, Record with n_steps // record_every rows).
+    `params`. Returns (final_state, Record with n_steps // record_every rows).
     """
     if n_steps % model.record_every:
         raise ValueError(
             f"n_steps = {n_steps} must be a multiple of numerics.record_every = "
             f"{model.record_every}"
         )
-    if xsph_dv is None:
-        xsph_dv = jnp.zeros_like(state.v)
 
-    def one_step(carry, _):
-        st, dv = carry
-        st, dv, reactions = step(model, params, st, dv)
-        return (st, dv), jnp.stack(reactions)
+    def one_step(st, _):
+        st, reactions = step(model, params, st)
+        return st, jnp.stack(reactions)
 
-    def one_record(carry, _):
-        carry, reactions = jax.lax.scan(one_step, carry, None, length=model.record_every)
-        return carry, _record(model, params, carry[0], jnp.sum(reactions, axis=0))
+    def one_record(st, _):
+        st, reactions = jax.lax.scan(one_step, st, None, length=model.record_every)
+        return st, _record(model, params, st, jnp.sum(reactions, axis=0))
 
-    (state, xsph_dv), rec = jax.lax.scan(
-        one_record, (state, xsph_dv), None, length=n_steps // model.record_every
-    )
-    return state, xsph_dv, rec
+    return jax.lax.scan(one_record, state, None, length=n_steps // model.record_every)
 
 
 def initial_state(model: Model, params: Params, X0, edge_weight, v0=None, sigma0=None) -> State:
@@ -182,6 +175,7 @@ def initial_state(model: Model, params: Params, X0, edge_weight, v0=None, sigma0
         u=u,
         v=v,
         acc=jnp.zeros_like(X0),
+        xsph_dv=jnp.zeros_like(X0),
         rho=rho,
         sigma=sigma,
         eps_p=jnp.zeros((n,), dt),

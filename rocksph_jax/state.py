@@ -221,6 +221,7 @@ class State:
     u: jax.Array  # (N, 2) displacement, m
     v: jax.Array  # (N, 2) velocity, m/s
     acc: jax.Array  # (N, 2) acceleration at the current positions, m/s^2
+    xsph_dv: jax.Array  # (N, 2) XSPH velocity correction for the next drift, m/s
     rho: jax.Array  # (N,) density, kg/m^3
     sigma: jax.Array  # (N, 4) matrix (undamaged) Cauchy stress, Pa
     eps_p: jax.Array  # (N,) accumulated plastic strain

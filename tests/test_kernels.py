@@ -1,0 +1,70 @@
+"""Cubic spline kernel: normalisation, derivative, and SPH gradient consistency (DESIGN 4)."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rocksph_jax import kernels
+
+
+@pytest.mark.parametrize("h", [1e-3, 1.3e-3])
+def test_kernel_integrates_to_one(h):
+    # integral over the plane = int_0^{2h} W(r) 2 pi r dr, by fine trapezoid quadrature
+    r = np.linspace(0.0, 2.0 * h, 200001)
+    w = np.asarray(kernels.w(jnp.asarray(r, jnp.float64), h))
+    integral = np.trapezoid(w * 2.0 * math.pi * r, r)
+    assert abs(integral - 1.0) < 1e-3
+
+
+def test_lattice_sum_is_one():
+    dx, h = 1.0e-3, 1.3e-3
+    i = np.arange(-5, 6)
+    X, Y = np.meshgrid(i * dx, i * dx)
+    r = np.hypot(X, Y)
+    s = float(jnp.sum(kernels.w(jnp.asarray(r, jnp.float64), h))) * dx * dx
+    assert abs(s - 1.0) < 1e-2
+
+
+def test_derivative_matches_autodiff_and_support():
+    h = 1.2e-3
+    r = jnp.linspace(1e-6, 2.5 * h, 301, dtype=jnp.float64)
+    auto = jax.vmap(jax.grad(lambda x: kernels.w(x, h)))(r)
+    np.testing.assert_allclose(kernels.dw_dr(r, h), auto, rtol=1e-9, atol=1e-6 * float(auto.max()))
+    assert float(jnp.max(jnp.abs(kernels.w(r[r >= 2 * h], h)))) == 0.0
+
+
+def _lattice_pairs(n=13, dx=1.0e-3, h_over_dx=1.3):
+    from rocksph_jax import integrate, physics
+    from rocksph_jax.state import Model
+
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    X0 = jnp.asarray(np.stack([(i.ravel() + 0.5) * dx, (j.ravel() + 0.5) * dx], -1))
+    model = Model(width_m=n * dx, height_m=n * dx, dx_m=dx, h_over_dx=h_over_dx,
+                  dtype="float64")
+    u = jnp.zeros_like(X0)
+    nbrs = integrate.rebuild_neighbours(model, X0, u)
+    return X0, physics.pair_geometry(model, X0, u, nbrs)
+
+
+@pytest.mark.parametrize("corrected", [False, True])
+def test_gradient_of_linear_field(corrected):
+    """Plain SPH is within 2 % in the interior (lattice sum error); the corrected gradient
+    (default in the solver) is exact to round-off everywhere, free surfaces included."""
+    from rocksph_jax import physics
+
+    X0, pairs = _lattice_pairs()
+    A = jnp.array([[2.0, -3.0], [0.5, 1.5]])  # v = A x + c
+    v = X0 @ A.T + jnp.array([0.1, -0.2])
+    mass = jnp.full((X0.shape[0],), 2410.0 * 1e-6)
+    rho = jnp.full((X0.shape[0],), 2410.0)
+    g = np.asarray(physics.velocity_gradient(pairs, v, mass, rho, corrected))
+    centre = int(np.argmin(np.sum((np.asarray(X0) - 6.5e-3) ** 2, axis=1)))
+    if corrected:
+        np.testing.assert_allclose(g, np.broadcast_to(A, g.shape), rtol=1e-9, atol=1e-9)
+    else:
+        np.testing.assert_allclose(g[centre], A, rtol=2e-2)
+        corner = int(np.argmin(np.sum(np.asarray(X0) ** 2, axis=1)))
+        assert np.max(np.abs(g[corner] - A)) > 0.2  # kernel deficiency at a free corner

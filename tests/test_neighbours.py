@@ -1,0 +1,72 @@
+"""Neighbour search equals brute force; overflow is sticky, reported and recovered."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rocksph_jax import neighbours
+
+
+def _as_sets(nl):
+    idx, mask = np.asarray(nl.idx), np.asarray(nl.mask)
+    return [set(idx[i][mask[i]].tolist()) for i in range(idx.shape[0])]
+
+
+def _grid(cutoff, capacity=16, w=0.02, h=0.03):
+    return neighbours.CellGrid.around_box(w, h, cutoff, capacity, margin_m=2 * cutoff)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_random_cloud_equals_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    X0 = rng.uniform([0, 0], [0.02, 0.03], size=(600, 2))
+    cutoff = 2.9e-3
+    nl = neighbours.build(jnp.asarray(X0), jnp.zeros_like(jnp.asarray(X0)), cutoff, 48,
+                          _grid(cutoff, 24))
+    assert not bool(nl.overflow)
+    assert _as_sets(nl) == neighbours.brute_force(X0, cutoff)
+
+
+def test_deformed_lattice_equals_brute_force():
+    dx = 1e-3
+    i, j = np.meshgrid(np.arange(20), np.arange(30), indexing="ij")
+    X0 = np.stack([(i.ravel() + 0.5) * dx, (j.ravel() + 0.5) * dx], -1)
+    rng = np.random.default_rng(3)
+    # shear plus compression plus noise, some particles pushed out of the box
+    u = np.stack([0.2 * X0[:, 1], -0.1 * X0[:, 1]], -1) + rng.normal(0, 0.2 * dx, X0.shape)
+    u[:5] += [0.03, 0.0]
+    cutoff = 2.9 * dx
+    nl = neighbours.build(jnp.asarray(X0), jnp.asarray(u), cutoff, 48, _grid(cutoff, 24))
+    assert not bool(nl.overflow)
+    assert _as_sets(nl) == neighbours.brute_force(X0 + u, cutoff)
+    # pairs are symmetric (needed for momentum conservation)
+    sets = _as_sets(nl)
+    assert all(i in sets[j] for i in range(len(sets)) for j in sets[i])
+
+
+def test_overflow_is_detected_and_sticky():
+    rng = np.random.default_rng(0)
+    X0 = jnp.asarray(rng.uniform([0, 0], [0.01, 0.01], size=(300, 2)))
+    cutoff = 3e-3
+    small = neighbours.build(X0, jnp.zeros_like(X0), cutoff, 8, _grid(cutoff, 64, 0.01, 0.01))
+    assert bool(small.overflow)
+    need = int(small.max_count)
+    assert need > 8
+    again = neighbours.build(X0, jnp.zeros_like(X0), cutoff, 8, _grid(cutoff, 64, 0.01, 0.01),
+                             previous=small)
+    assert bool(again.overflow)  # sticky
+    big = neighbours.build(X0, jnp.zeros_like(X0), cutoff, need, _grid(cutoff, 64, 0.01, 0.01))
+    assert not bool(big.overflow)
+    assert _as_sets(big) == neighbours.brute_force(np.asarray(X0), cutoff)
+    # a too-small cell capacity is an overflow too, never a silent drop
+    crowded = neighbours.build(X0, jnp.zeros_like(X0), cutoff, need, _grid(cutoff, 2, 0.01, 0.01))
+    assert bool(crowded.overflow) and int(crowded.max_cell_count) > 2
+
+
+def test_needs_rebuild_at_half_skin():
+    X0 = jnp.zeros((4, 2))
+    nl = neighbours.build(X0 + jnp.arange(4.0)[:, None] * 1e-3, jnp.zeros((4, 2)), 3e-3, 4,
+                          _grid(3e-3, 8))
+    u = jnp.zeros((4, 2)).at[2, 0].set(0.24e-3)
+    assert not bool(neighbours.needs_rebuild(nl, u, 0.5e-3))
+    assert bool(neighbours.needs_rebuild(nl, u.at[2, 0].set(0.26e-3), 0.5e-3))
