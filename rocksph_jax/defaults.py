@@ -157,9 +157,10 @@ DEFAULTS: dict[str, dict[str, Key]] = {
             lo=0.0, lo_open=True, hi=1.0,
         ),
         "weibull_log10_k": Key(
-            32.0,
+            29.0,
             "log10(m^-3)",
-            "Not in the paper: with m = 9, tensile strength ~4 MPa at 2/s (GK t_f).",
+            "Not in the paper: with m = 9, GK tensile strength ~7 MPa at 2/s; gives mixed "
+            "tensile wing + shear cracking on the 45 deg case (10^32: pure splitting).",
             lo=0.0,
             hi=100.0,
         ),

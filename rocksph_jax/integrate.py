@@ -137,11 +137,15 @@ def _record(model: Model, params: Params, state: State, sums) -> Record:
     )
 
 
-def simulate(model: Model, params: Params, state: State, n_steps: int):
+def simulate(model: Model, params: Params, state: State, n_steps: int, *,
+             checkpoint: bool = False):
     """Run `n_steps` (a multiple of model.record_every) steps with `lax.scan`.
 
-    Pure and jittable (`jax.jit(simulate, static_argnums=(0, 3))`); differentiable w.r.t.
-    `params`. Returns (final_state, Record with n_steps // record_every rows).
+    Pure and jittable (`jax.jit(simulate, static_argnums=(0, 3), static_argnames="checkpoint")`);
+    differentiable w.r.t. `params`: forward mode (`jax.jacfwd`) needs memory independent of the
+    step count; for reverse mode set `checkpoint=True`, which rematerialises each record's inner
+    scan (`jax.checkpoint`) so only one state per record is stored, not one per step.
+    Returns (final_state, Record with n_steps // record_every rows).
     """
     if n_steps % model.record_every:
         raise ValueError(
@@ -156,6 +160,9 @@ def simulate(model: Model, params: Params, state: State, n_steps: int):
     def one_record(st, _):
         st, reactions = jax.lax.scan(one_step, st, None, length=model.record_every)
         return st, _record(model, params, st, jnp.sum(reactions, axis=0))
+
+    if checkpoint:
+        one_record = jax.checkpoint(one_record)
 
     return jax.lax.scan(one_record, state, None, length=n_steps // model.record_every)
 

@@ -166,16 +166,22 @@ def test_gradient_of_limit_stress_wrt_cohesion_is_finite():
 def test_float32_return_and_gradients_at_zero_and_hydrostatic_states():
     p = rock(jnp.float32)
     sig = yielding_compressive().astype(jnp.float32)
-    pts = jnp.stack([stress(dtype=jnp.float32), stress(-3e6, -3e6, 0, -3e6, jnp.float32),
-                     stress(80e6, 80e6, 0, 80e6, jnp.float32)])
+    pts = jnp.stack(
+        [
+            stress(dtype=jnp.float32),
+            stress(-3e6, -3e6, 0, -3e6, jnp.float32),
+            stress(80e6, 80e6, 0, 80e6, jnp.float32),
+        ]
+    )
     sig = sig.at[:3].set(pts)
 
     def f(s):
         total, outs = 0.0, []
         for tension in ("paper", "cap"):
             for sharp in (None, 30.0):
-                out, e, _ = _return_map(s, jnp.zeros(N, s.dtype), p, tension=tension,
-                                        sharpness=sharp)
+                out, e, _ = _return_map(
+                    s, jnp.zeros(N, s.dtype), p, tension=tension, sharpness=sharp
+                )
                 total = total + jnp.sum(out) / 1e6 + jnp.sum(e)
                 outs.append(out)
         return total, outs[0]
@@ -192,13 +198,16 @@ def test_smooth_return_converges_to_hard():
     eps = jnp.linspace(0.0, 5e-3, N)
     for tension in ("paper", "cap"):
         hard, e_hard, _ = return_map(sig, eps, p, tension=tension)
-        smooth_map = jax.jit(lambda s, e, sharp, t=tension: _return_map(
-            s, e, p, tension=t, sharpness=sharp))  # sharpness traced: one compile
+        smooth_map = jax.jit(
+            lambda s, e, sharp, t=tension: _return_map(s, e, p, tension=t, sharpness=sharp)
+        )  # sharpness traced: one compile
         diffs = []
         for sharp in (10.0, 100.0, 1000.0):
             soft, e_soft, _ = smooth_map(sig, eps, sharp)
-            diffs.append(float(jnp.mean(jnp.abs(soft - hard))) / 15e6
-                         + float(jnp.mean(jnp.abs(e_soft - e_hard))) / 3e-3)
+            diffs.append(
+                float(jnp.mean(jnp.abs(soft - hard))) / 15e6
+                + float(jnp.mean(jnp.abs(e_soft - e_hard))) / 3e-3
+            )
         assert diffs[0] > diffs[1] > diffs[2], (tension, diffs)
         assert diffs[2] < 1e-2
     hard_c = softened_cohesion(eps, p)

@@ -5,7 +5,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from tests._materials_helpers import random_stresses, rock, stress
 
 from rocksph_jax.materials import (
     deviator,
@@ -18,6 +17,7 @@ from rocksph_jax.materials import (
     sqrt_j2,
     youngs_modulus,
 )
+from tests._materials_helpers import random_stresses, rock, stress
 
 
 def full_tensor(sig):
@@ -52,8 +52,9 @@ def test_principal_stresses_match_eigenvalues():
     n = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
     sn = np.einsum("nab,nb->na", full_tensor(sig)[:, :2, :2], n)
     np.testing.assert_allclose(sn, np.asarray(s1)[:, None] * n, atol=1e-3)
-    np.testing.assert_allclose(max_principal(sig), np.linalg.eigvalsh(full_tensor(sig))[:, 2],
-                               rtol=1e-10, atol=1e-3)
+    np.testing.assert_allclose(
+        max_principal(sig), np.linalg.eigvalsh(full_tensor(sig))[:, 2], rtol=1e-10, atol=1e-3
+    )
 
 
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
@@ -62,11 +63,16 @@ def test_gradients_finite_at_equal_principal_values(dtype):
         s1, s2, theta = principal_in_plane(sig)
         return s1 + 2 * s2 + theta + max_principal(sig) + sqrt_j2(sig)
 
-    for sig in (stress(dtype=dtype), stress(5e6, 5e6, 0.0, 5e6, dtype=dtype),
-                stress(-2e6, -2e6, 0.0, 1e6, dtype=dtype)):
-        g = jax.jit(jax.grad(f))(sig)
-        assert g.dtype == dtype and bool(jnp.all(jnp.isfinite(g)))
-        assert bool(jnp.all(jnp.isfinite(jax.jit(jax.jacfwd(f))(sig))))
+    sig = jnp.stack(
+        [
+            stress(dtype=dtype),
+            stress(5e6, 5e6, 0.0, 5e6, dtype=dtype),
+            stress(-2e6, -2e6, 0.0, 1e6, dtype=dtype),
+        ]
+    )
+    g = jax.jit(jax.vmap(jax.grad(f)))(sig)
+    assert g.dtype == dtype and bool(jnp.all(jnp.isfinite(g)))
+    assert bool(jnp.all(jnp.isfinite(jax.jit(jax.vmap(jax.jacfwd(f)))(sig))))
 
 
 def test_jaumann_rigid_rotation_of_uniaxial_stress():
@@ -107,8 +113,9 @@ def test_jaumann_plane_strain_elastic_part():
     grad_v = jnp.asarray([[1.0, 0.4], [0.4, -0.5]])  # symmetric: no spin
     rate = jaumann_rate(stress(), grad_v, K, G)
     tr, lam = 0.5, K - 2 * G / 3
-    np.testing.assert_allclose(rate, [2 * G + lam * tr, -G + lam * tr, 0.8 * G, lam * tr],
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        rate, [2 * G + lam * tr, -G + lam * tr, 0.8 * G, lam * tr], rtol=1e-12
+    )
 
 
 def test_elastic_constants_of_table1_rock():

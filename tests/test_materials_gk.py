@@ -34,6 +34,7 @@ def test_alpha_and_crack_speed():
 def test_rate_is_safe_at_zero_and_in_compression_float32():
     p = rock(jnp.float32, weibull_log10_k=40.0)  # alpha ~ 1e41 would overflow float32
     eps = jnp.asarray([-1e-3, 0.0, 1e-35, 1e-4, 1e-3], jnp.float32)
+
     def total(q, e):
         return jnp.sum(damage_cbrt_rate(e, q, None) + damage_cbrt_rate(e, q, 50.0))
 
@@ -77,13 +78,14 @@ def test_failure_time_by_direct_integration():
     n = 4000
     dt = 1.5 * t_f / n
     t_mid = (jnp.arange(n) + 0.5) * dt
-    dcbrt = jnp.cumsum(dt * damage_cbrt_rate(rate * t_mid, p))
-    k = int(jnp.argmax(dcbrt >= 1.0))
-    t_cross = (k + (1.0 - float(dcbrt[k - 1])) / float(dcbrt[k] - dcbrt[k - 1])) * dt
+    dcbrt = np.asarray(jax.jit(lambda t: jnp.cumsum(dt * damage_cbrt_rate(rate * t, p)))(t_mid))
+    k = int(np.argmax(dcbrt >= 1.0))
+    t_cross = (k + (1.0 - dcbrt[k - 1]) / (dcbrt[k] - dcbrt[k - 1])) * dt
     assert t_cross == pytest.approx(t_f, rel=1e-3)
     # the closed form inverts the integral: D^(1/3) = (t / t_f)^((m + 3) / 3)
-    np.testing.assert_allclose(dcbrt[: n // 2], ((jnp.arange(1, n // 2 + 1) * dt) / t_f) ** 4,
-                               rtol=2e-3, atol=1e-9)
+    np.testing.assert_allclose(
+        dcbrt[: n // 2], ((np.arange(1, n // 2 + 1) * dt) / t_f) ** 4, rtol=2e-3, atol=1e-9
+    )
 
 
 def test_failure_time_through_constitutive_update_uniaxial_strain():
@@ -99,9 +101,11 @@ def test_failure_time_through_constitutive_update_uniaxial_strain():
     t_fail = float(out["time"][int(jnp.argmax(dcbrt >= 1.0))])
     assert t_fail == pytest.approx(t_f, rel=1e-2)
     # matrix stress keeps the elastic uniaxial-strain response; the weakened stress falls
-    np.testing.assert_allclose(out["sigma_matrix"][:, 0],
-                               (p.bulk_modulus_pa + 4 * p.shear_modulus_pa / 3) * rate
-                               * out["time"], rtol=1e-9)
+    np.testing.assert_allclose(
+        out["sigma_matrix"][:, 0],
+        (p.bulk_modulus_pa + 4 * p.shear_modulus_pa / 3) * rate * out["time"],
+        rtol=1e-9,
+    )
     assert float(out["sigma"][-1, 0]) == pytest.approx(0.0, abs=1e-6)
     assert float(out["eps_p"][-1]) == 0.0  # tensile mean: DP stays out (paper mode)
     assert int(out["fail_mode"][-1]) == 1

@@ -77,5 +77,6 @@ __all__ = [
     "uniaxial_plane_strain_point",
     "weaken",
     "xi",
+    "yield_function",
     "youngs_modulus",
 ]

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from rocksph_jax import smooth
-from rocksph_jax.materials.elastic import safe_sqrt, compose, deviator, invariants
+from rocksph_jax.materials.elastic import compose, deviator, invariants, safe_sqrt
 from rocksph_jax.state import Params
 
 __all__ = [

@@ -49,7 +49,7 @@ def deviator(sigma: jax.Array) -> tuple[jax.Array, jax.Array]:
 
 
 def compose(mean: jax.Array, s: jax.Array) -> jax.Array:
-    """Stress (..., 4) from a mean stress (...,) and a deviator (..., 4), Pa; inverse of deviator."""
+    """Stress (..., 4) Pa from a mean stress (...,) and a deviator (..., 4); inverts deviator."""
     iso = jnp.stack([mean, mean, jnp.zeros_like(mean), mean], axis=-1)
     return s + iso
 

@@ -4,11 +4,16 @@ The stored stress is the MATRIX (undamaged) stress sigma_m; the momentum equatio
 damage-weakened stress sigma_eff = weaken(sigma_m, D). One step of `constitutive_update`:
 
 1. elastic trial    sigma_m* = sigma_m + dt * jaumann_rate(sigma_m, grad_v)
-2. damage           D^(1/3) += dt * rate(local_tensile_strain(sigma_m*)), at most 1
+2. damage           D^(1/3) += dt * rate(local_tensile_strain(sigma_m)), at most 1
 3. weakening        sigma_eff* = weaken(sigma_m*, D)
 4. DP return        F on sigma_eff* (with the weakened moduli); the deviator scale r and the
                     dilatancy shift are applied to sigma_m ('cap' caps the matrix mean first)
 5. output           sigma_eff = weaken(sigma_m_new, D)
+
+Step 2 is explicit, like the cohesion of step 4 (from the current eps_p): the local strain is
+that of the stored, admissible matrix stress at the start of the step, not of the elastic trial.
+During plastic flow the trial overshoots the yield surface by ~ (K + 4G/3) |d eps| per step, and
+that overshoot, not the material, would drive tensile damage (docs/materials.md).
 
 Shapes: N particles, stress (N, 4) = (xx, yy, xy, zz) Pa tension positive, scalars per particle
 (N,), grad_v (N, 2, 2) with grad_v[:, a, b] = d v_a / d x_b (1/s), dt (s).
@@ -115,7 +120,7 @@ def constitutive_update(
     )
     damage = None
     if model.damage:
-        rate = damage_cbrt_rate(local_tensile_strain(trial, params), params, model.sharpness)
+        rate = damage_cbrt_rate(local_tensile_strain(sigma, params), params, model.sharpness)
         damage_cbrt = jnp.minimum(damage_cbrt + dt * rate, 1.0)
         damage = damage_cbrt**3
     if model.plasticity:

@@ -1,0 +1,95 @@
+"""Particle-steps per second of `simulate` (compile excluded) by model, size and dtype.
+
+    python benchmarks/throughput.py            # table: elastic and full mixed model, ~1k/5k/20k
+    python benchmarks/throughput.py --quick    # ~1k and 5k only, fewer steps (< 2 min, 2 cores)
+    python benchmarks/throughput.py --json     # one JSON list of rows instead of the table
+
+Rows: model, n_particles, dtype, n_steps, wall_s, particle_steps_per_s, compile_s, device.
+Models: "elastic" (plasticity, damage, friction off; intact specimen) and "mixed" (the default
+case: DP + GK + friction + artificial stress + XSPH, 45 deg flaw). Specimen 50 x 100 mm,
+dx 2 / 1 / 0.5 mm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import jax
+
+MODELS = {
+    "elastic": ["model.plasticity=false", "model.damage=false", "model.friction=false",
+                "flaws=[]"],
+    "mixed": [],
+}
+
+
+def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int) -> dict:
+    from rocksph_jax import build, initial_state, load_case, simulate
+
+    sets = [f"specimen.dx_mm={dx_mm}", f'numerics.dtype="{dtype}"', "numerics.record_every=20",
+            *MODELS[model_name]]
+    s = build(load_case(None, sets))
+    st = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
+    # advance into the loaded regime so the timing sees a stressed, cracking specimen
+    sim = jax.jit(simulate, static_argnums=(0, 3))
+    t0 = time.perf_counter()
+    st, _ = jax.block_until_ready(sim(s.model, s.params, st, n_steps))
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(sim(s.model, s.params, st, n_steps))
+    wall = time.perf_counter() - t0
+    n = s.particles.n
+    return {
+        "model": model_name,
+        "n_particles": n,
+        "dtype": dtype,
+        "n_steps": n_steps,
+        "wall_s": round(wall, 4),
+        "particle_steps_per_s": n * n_steps / wall,
+        "compile_s": round(compile_s - wall, 2),
+        "neighbour_capacity": s.model.neighbour_capacity,
+        "overflow": bool(out[0].nbrs.overflow),
+        "device": str(jax.devices()[0].device_kind),
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="~1k and 5k particles, fewer steps")
+    ap.add_argument("--json", action="store_true", help="print one JSON list of rows")
+    ap.add_argument("--dtype", action="append", choices=("float32", "float64"),
+                    help="dtypes to run (default float32)")
+    ap.add_argument("--models", default="elastic,mixed")
+    args = ap.parse_args(argv)
+    dtypes = args.dtype or ["float32"]
+    if "float64" in dtypes:
+        jax.config.update("jax_enable_x64", True)
+    sizes = [(2.0, 400), (1.0, 200)] if args.quick else [(2.0, 1000), (1.0, 500), (0.5, 200)]
+    rows = [measure(m, dx, dt, n) for m in args.models.split(",") for dt in dtypes
+            for dx, n in sizes]
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    print(f"device: {rows[0]['device']}, jax {jax.__version__}")
+    print(f"{'model':8} {'dtype':8} {'N':>7} {'steps':>6} {'wall s':>8} {'p-steps/s':>11} "
+          f"{'compile s':>9} {'K':>3}")
+    for r in rows:
+        print(f"{r['model']:8} {r['dtype']:8} {r['n_particles']:7d} {r['n_steps']:6d} "
+              f"{r['wall_s']:8.3f} {r['particle_steps_per_s']:11.3e} {r['compile_s']:9.2f} "
+              f"{r['neighbour_capacity']:3d}")
+    by = {(r["model"], r["n_particles"], r["dtype"]): r for r in rows}
+    for (m, n, dt), r in by.items():
+        if m == "mixed" and ("elastic", n, dt) not in by:
+            continue
+        if m == "mixed":
+            e = by[("elastic", n, dt)]
+            print(f"mixed / elastic cost at N~{n} {dt}: "
+                  f"{e['particle_steps_per_s'] / r['particle_steps_per_s']:.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,162 @@
+"""Command line: `rocksph run | case | plot | export | calibrate | study`.
+
+Units at this boundary: mm, MPa, GPa, degrees, m/s; strains as fractions; stress and strain of
+the curve compression positive. Errors in a case or option are reported as one line naming the
+field and the allowed range (exit status 2), never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+EPILOG = """units: case keys carry their unit in the name (width_mm, cohesion_MPa,
+bulk_modulus_GPa, angle_deg, platen_speed_m_s); strains are fractions; curve outputs are
+compression positive (MPa). Examples:
+  rocksph run                                  # default case: 45 deg flaw, dx 1 mm
+  rocksph run examples/single_flaw_30deg.toml --set specimen.dx_mm=2 --out runs/f30
+  rocksph case --set material.cohesion_MPa=20  # print the resolved case
+  rocksph plot runs/f30/run.h5                 # redraw every figure"""
+
+
+def _enable_x64_if_needed(case: dict) -> None:
+    if case["numerics"]["dtype"] == "float64":
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+
+
+def _cmd_case(args) -> int:
+    from rocksph_jax import config
+
+    case = config.load_case(args.case, args.set or [])
+    if not args.no_build:
+        config.build(case)  # validate everything, geometry included
+    sys.stdout.write(config.case_to_toml(case))
+    return 0
+
+
+def _print_summary(res) -> None:
+    s = res.summary
+    print(f"particles {res.n_particles}, steps {res.n_steps}, wall {res.wall_s:.1f} s "
+          f"({res.n_particles * res.n_steps / max(res.wall_s, 1e-9):.3g} particle-steps/s)")
+    print(f"peak stress {s['peak_stress_MPa']:.2f} MPa at axial strain {s['peak_strain']:.5f}; "
+          f"pre-peak modulus {s['modulus_GPa']:.3f} GPa; final stress "
+          f"{s['final_stress_MPa']:.2f} MPa")
+    if "crack_initiation_stress_MPa" in s:
+        print(f"first failed particle by strain {s['crack_initiation_strain']:.5f} "
+              f"(stress {s['crack_initiation_stress_MPa']:.2f} MPa)")
+    print(f"outputs in {res.out_dir}/: " + ", ".join(p.name for p in res.files))
+
+
+def _cmd_run(args) -> int:
+    from rocksph_jax import config, pipeline
+
+    if args.restart:
+        res = pipeline.resume_run(args.restart, args.out, progress=not args.quiet,
+                                  snapshots=args.snapshots)
+    else:
+        case = config.load_case(args.case, args.set or [])
+        _enable_x64_if_needed(case)
+        setup = config.build(case)
+        out = args.out or f"runs/{case['meta']['name']}"
+        print(f"case '{case['meta']['name']}': {setup.particles.n} particles, dx "
+              f"{case['specimen']['dx_mm']} mm, {setup.n_steps} steps of {setup.dt_s:.3e} s to "
+              f"axial strain {case['loading']['final_strain']}; outputs -> {out}/")
+        res = pipeline.run_case(setup, out, progress=not args.quiet, snapshots=args.snapshots)
+    _print_summary(res)
+    return 0
+
+
+def _cmd_plot(args) -> int:
+    from rocksph_jax import io, plotting
+
+    run = io.read_run(args.run)
+    exp = None
+    if args.curve:
+        exp = io.read_experimental_curve(args.curve, args.strain_unit)
+    out = args.out or str(Path(args.run).parent)
+    for p in plotting.plot_run(run, out, experimental=exp):
+        print(p)
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from rocksph_jax import io
+
+    for p in io.export_vtk(io.read_run(args.run), args.out or str(Path(args.run).parent)):
+        print(p)
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="rocksph", description="Differentiable SPH for uniaxial compression of flawed rock.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def case_args(sp):
+        sp.add_argument("case", nargs="?", help="case TOML file (default: the built-in case)")
+        sp.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                        help="override a case key, e.g. material.cohesion_MPa=20 (repeatable)")
+
+    r = sub.add_parser("run", help="run a case; writes CSV, HDF5 and figures",
+                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    case_args(r)
+    r.add_argument("--out", help="output folder (default runs/<case name>)")
+    r.add_argument("--snapshots", type=int, default=12, help="particle snapshots to keep")
+    r.add_argument("--restart", metavar="RUN.h5", help="continue the run stored in RUN.h5")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=_cmd_run)
+
+    c = sub.add_parser("case", help="print the fully resolved case as TOML")
+    case_args(c)
+    c.add_argument("--no-build", action="store_true", help="skip the geometry checks")
+    c.set_defaults(func=_cmd_case)
+
+    pl = sub.add_parser("plot", help="redraw every figure of a run file")
+    pl.add_argument("run", help="RUN.h5 written by `rocksph run`")
+    pl.add_argument("--out", help="folder for the figures (default: beside the run file)")
+    pl.add_argument("--curve", help="experimental curve CSV to overlay (strain, stress MPa)")
+    pl.add_argument("--strain-unit", choices=("fraction", "percent"), default="fraction")
+    pl.set_defaults(func=_cmd_plot)
+
+    e = sub.add_parser("export", help="write legacy VTK files (ParaView) of every snapshot")
+    e.add_argument("run", help="RUN.h5")
+    e.add_argument("--out", help="folder (default: beside the run file)")
+    e.set_defaults(func=_cmd_export)
+
+    for name in ("calibration.cli", "rocksph_jax.study"):
+        try:
+            mod = __import__(name, fromlist=["add_parser"])
+        except ImportError:
+            continue
+        mod.add_parser(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    from rocksph_jax.pipeline import Interrupted
+    from rocksph_jax.runner import SimulationError
+
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, IsADirectoryError) as err:
+        print(f"rocksph {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except SimulationError as err:
+        print(f"rocksph {args.command}: simulation stopped: {err}", file=sys.stderr)
+        return 3
+    except (Interrupted, KeyboardInterrupt) as err:
+        print(f"rocksph {args.command}: interrupted ({err}); the run file keeps what was done "
+              "(continue with --restart RUN.h5)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
