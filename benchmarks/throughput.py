@@ -20,8 +20,7 @@ import time
 import jax
 
 MODELS = {
-    "elastic": ["model.plasticity=false", "model.damage=false", "model.friction=false",
-                "flaws=[]"],
+    "elastic": ["model.plasticity=false", "model.damage=false", "model.friction=false", "flaws=[]"],
     "mixed": [],
 }
 
@@ -29,8 +28,12 @@ MODELS = {
 def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int) -> dict:
     from rocksph_jax import build, initial_state, load_case, simulate
 
-    sets = [f"specimen.dx_mm={dx_mm}", f'numerics.dtype="{dtype}"', "numerics.record_every=20",
-            *MODELS[model_name]]
+    sets = [
+        f"specimen.dx_mm={dx_mm}",
+        f'numerics.dtype="{dtype}"',
+        "numerics.record_every=20",
+        *MODELS[model_name],
+    ]
     s = build(load_case(None, sets))
     st = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
     # advance into the loaded regime so the timing sees a stressed, cracking specimen
@@ -60,34 +63,45 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="~1k and 5k particles, fewer steps")
     ap.add_argument("--json", action="store_true", help="print one JSON list of rows")
-    ap.add_argument("--dtype", action="append", choices=("float32", "float64"),
-                    help="dtypes to run (default float32)")
+    ap.add_argument(
+        "--dtype",
+        action="append",
+        choices=("float32", "float64"),
+        help="dtypes to run (default float32)",
+    )
     ap.add_argument("--models", default="elastic,mixed")
     args = ap.parse_args(argv)
     dtypes = args.dtype or ["float32"]
     if "float64" in dtypes:
         jax.config.update("jax_enable_x64", True)
     sizes = [(2.0, 400), (1.0, 200)] if args.quick else [(2.0, 1000), (1.0, 500), (0.5, 200)]
-    rows = [measure(m, dx, dt, n) for m in args.models.split(",") for dt in dtypes
-            for dx, n in sizes]
+    rows = [
+        measure(m, dx, dt, n) for m in args.models.split(",") for dt in dtypes for dx, n in sizes
+    ]
     if args.json:
         print(json.dumps(rows))
         return 0
     print(f"device: {rows[0]['device']}, jax {jax.__version__}")
-    print(f"{'model':8} {'dtype':8} {'N':>7} {'steps':>6} {'wall s':>8} {'p-steps/s':>11} "
-          f"{'compile s':>9} {'K':>3}")
+    print(
+        f"{'model':8} {'dtype':8} {'N':>7} {'steps':>6} {'wall s':>8} {'p-steps/s':>11} "
+        f"{'compile s':>9} {'K':>3}"
+    )
     for r in rows:
-        print(f"{r['model']:8} {r['dtype']:8} {r['n_particles']:7d} {r['n_steps']:6d} "
-              f"{r['wall_s']:8.3f} {r['particle_steps_per_s']:11.3e} {r['compile_s']:9.2f} "
-              f"{r['neighbour_capacity']:3d}")
+        print(
+            f"{r['model']:8} {r['dtype']:8} {r['n_particles']:7d} {r['n_steps']:6d} "
+            f"{r['wall_s']:8.3f} {r['particle_steps_per_s']:11.3e} {r['compile_s']:9.2f} "
+            f"{r['neighbour_capacity']:3d}"
+        )
     by = {(r["model"], r["n_particles"], r["dtype"]): r for r in rows}
     for (m, n, dt), r in by.items():
         if m == "mixed" and ("elastic", n, dt) not in by:
             continue
         if m == "mixed":
             e = by[("elastic", n, dt)]
-            print(f"mixed / elastic cost at N~{n} {dt}: "
-                  f"{e['particle_steps_per_s'] / r['particle_steps_per_s']:.2f}x")
+            print(
+                f"mixed / elastic cost at N~{n} {dt}: "
+                f"{e['particle_steps_per_s'] / r['particle_steps_per_s']:.2f}x"
+            )
     return 0
 
 

@@ -9,8 +9,9 @@ import numpy as np
 __all__ = ["curve_summary", "modulus_gpa"]
 
 
-def modulus_gpa(strain: np.ndarray, stress_mpa: np.ndarray, lo: float = 0.1,
-                hi: float = 0.5) -> float:
+def modulus_gpa(
+    strain: np.ndarray, stress_mpa: np.ndarray, lo: float = 0.1, hi: float = 0.5
+) -> float:
     """Pre-peak tangent modulus (GPa): least-squares slope between lo and hi x peak stress on
     the rising branch (before the peak)."""
     strain, stress_mpa = np.asarray(strain, float), np.asarray(stress_mpa, float)
@@ -24,8 +25,9 @@ def modulus_gpa(strain: np.ndarray, stress_mpa: np.ndarray, lo: float = 0.1,
     return float(np.polyfit(strain[sel], stress_mpa[sel], 1)[0] / 1e3)
 
 
-def curve_summary(curve: Mapping[str, np.ndarray], *,
-                  damage_onset_strain: float | None = None) -> dict[str, float]:
+def curve_summary(
+    curve: Mapping[str, np.ndarray], *, damage_onset_strain: float | None = None
+) -> dict[str, float]:
     """Peak stress (MPa), strain at peak, pre-peak modulus (GPa), residual stress at the end
     (MPa), stress drop after the peak (fraction of the peak), largest kinetic / external work
     before the peak, and (if given the strain where damage first appeared) the crack

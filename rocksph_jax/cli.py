@@ -41,14 +41,20 @@ def _cmd_case(args) -> int:
 
 def _print_summary(res) -> None:
     s = res.summary
-    print(f"particles {res.n_particles}, steps {res.n_steps}, wall {res.wall_s:.1f} s "
-          f"({res.n_particles * res.n_steps / max(res.wall_s, 1e-9):.3g} particle-steps/s)")
-    print(f"peak stress {s['peak_stress_MPa']:.2f} MPa at axial strain {s['peak_strain']:.5f}; "
-          f"pre-peak modulus {s['modulus_GPa']:.3f} GPa; final stress "
-          f"{s['final_stress_MPa']:.2f} MPa")
+    print(
+        f"particles {res.n_particles}, steps {res.n_steps}, wall {res.wall_s:.1f} s "
+        f"({res.n_particles * res.n_steps / max(res.wall_s, 1e-9):.3g} particle-steps/s)"
+    )
+    print(
+        f"peak stress {s['peak_stress_MPa']:.2f} MPa at axial strain {s['peak_strain']:.5f}; "
+        f"pre-peak modulus {s['modulus_GPa']:.3f} GPa; final stress "
+        f"{s['final_stress_MPa']:.2f} MPa"
+    )
     if "crack_initiation_stress_MPa" in s:
-        print(f"first failed particle by strain {s['crack_initiation_strain']:.5f} "
-              f"(stress {s['crack_initiation_stress_MPa']:.2f} MPa)")
+        print(
+            f"first failed particle by strain {s['crack_initiation_strain']:.5f} "
+            f"(stress {s['crack_initiation_stress_MPa']:.2f} MPa)"
+        )
     print(f"outputs in {res.out_dir}/: " + ", ".join(p.name for p in res.files))
 
 
@@ -56,16 +62,19 @@ def _cmd_run(args) -> int:
     from rocksph_jax import config, pipeline
 
     if args.restart:
-        res = pipeline.resume_run(args.restart, args.out, progress=not args.quiet,
-                                  snapshots=args.snapshots)
+        res = pipeline.resume_run(
+            args.restart, args.out, progress=not args.quiet, snapshots=args.snapshots
+        )
     else:
         case = config.load_case(args.case, args.set or [])
         _enable_x64_if_needed(case)
         setup = config.build(case)
         out = args.out or f"runs/{case['meta']['name']}"
-        print(f"case '{case['meta']['name']}': {setup.particles.n} particles, dx "
-              f"{case['specimen']['dx_mm']} mm, {setup.n_steps} steps of {setup.dt_s:.3e} s to "
-              f"axial strain {case['loading']['final_strain']}; outputs -> {out}/")
+        print(
+            f"case '{case['meta']['name']}': {setup.particles.n} particles, dx "
+            f"{case['specimen']['dx_mm']} mm, {setup.n_steps} steps of {setup.dt_s:.3e} s to "
+            f"axial strain {case['loading']['final_strain']}; outputs -> {out}/"
+        )
         res = pipeline.run_case(setup, out, progress=not args.quiet, snapshots=args.snapshots)
     _print_summary(res)
     return 0
@@ -94,18 +103,28 @@ def _cmd_export(args) -> int:
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="rocksph", description="Differentiable SPH for uniaxial compression of flawed rock.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+        prog="rocksph",
+        description="Differentiable SPH for uniaxial compression of flawed rock.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     sub = p.add_subparsers(dest="command", required=True)
 
     def case_args(sp):
         sp.add_argument("case", nargs="?", help="case TOML file (default: the built-in case)")
-        sp.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
-                        help="override a case key, e.g. material.cohesion_MPa=20 (repeatable)")
+        sp.add_argument(
+            "--set",
+            action="append",
+            metavar="SECTION.KEY=VALUE",
+            help="override a case key, e.g. material.cohesion_MPa=20 (repeatable)",
+        )
 
-    r = sub.add_parser("run", help="run a case; writes CSV, HDF5 and figures",
-                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    r = sub.add_parser(
+        "run",
+        help="run a case; writes CSV, HDF5 and figures",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     case_args(r)
     r.add_argument("--out", help="output folder (default runs/<case name>)")
     r.add_argument("--snapshots", type=int, default=12, help="particle snapshots to keep")
@@ -153,8 +172,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rocksph {args.command}: simulation stopped: {err}", file=sys.stderr)
         return 3
     except (Interrupted, KeyboardInterrupt) as err:
-        print(f"rocksph {args.command}: interrupted ({err}); the run file keeps what was done "
-              "(continue with --restart RUN.h5)", file=sys.stderr)
+        print(
+            f"rocksph {args.command}: interrupted ({err}); the run file keeps what was done "
+            "(continue with --restart RUN.h5)",
+            file=sys.stderr,
+        )
         return 130
 
 

@@ -43,21 +43,25 @@ def _penetration(gap: jax.Array, dx: float, sharpness: float | None) -> jax.Arra
     return smooth.relu(-gap / dx, sharpness) * dx
 
 
-def _friction(fn: jax.Array, vt: jax.Array, mass: jax.Array, mu: jax.Array, dt: jax.Array,
-              model: Model) -> jax.Array:
+def _friction(
+    fn: jax.Array, vt: jax.Array, mass: jax.Array, mu: jax.Array, dt: jax.Array, model: Model
+) -> jax.Array:
     stick = mass * jnp.abs(vt) / dt
     mag = smooth.minimum_nonneg(mu * fn, stick, model.sharpness)
     return -mag * jnp.tanh(vt / model.friction_slip_velocity_m_s)
 
 
 @jax.named_call
-def platen_forces(model: Model, params: Params, pos: jax.Array, v: jax.Array, mass: jax.Array,
-                  time_s: jax.Array) -> PlatenForces:
+def platen_forces(
+    model: Model, params: Params, pos: jax.Array, v: jax.Array, mass: jax.Array, time_s: jax.Array
+) -> PlatenForces:
     """Contact forces of both platens on particles at `pos` (N, 2) with velocities `v` (N, 2)."""
     dt = params.dt_s
     d0 = model.standoff_m
     y = pos[:, 1]
-    top_y = model.height_m - platen_displacement(time_s, params.platen_speed_m_s, params.ramp_time_s)
+    top_y = model.height_m - platen_displacement(
+        time_s, params.platen_speed_m_s, params.ramp_time_s
+    )
     k = (1.0 - params.contact_chi) * 2.0 * mass / (dt * dt)
     fn_bot = k * _penetration(y - d0, model.dx_m, model.sharpness)
     fn_top = k * _penetration(top_y - y - d0, model.dx_m, model.sharpness)

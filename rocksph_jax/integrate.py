@@ -137,8 +137,7 @@ def _record(model: Model, params: Params, state: State, sums) -> Record:
     )
 
 
-def simulate(model: Model, params: Params, state: State, n_steps: int, *,
-             checkpoint: bool = False):
+def simulate(model: Model, params: Params, state: State, n_steps: int, *, checkpoint: bool = False):
     """Run `n_steps` (a multiple of model.record_every) steps with `lax.scan`.
 
     Pure and jittable (`jax.jit(simulate, static_argnums=(0, 3), static_argnames="checkpoint")`);

@@ -1,4 +1,4 @@
-"""Fixed-radius neighbour search: cell list by sort, dense (N, K) table with a mask, sticky overflow.
+"""Fixed-radius neighbour search: cell list by sort, dense (N, K) table + mask, sticky overflow.
 
 The build runs inside jit. Particles are binned into square cells of side >= cutoff on a fixed
 grid (`CellGrid`, static); a stable sort by cell id gives each cell a contiguous run of particles
@@ -35,8 +35,9 @@ class CellGrid:
     cell_capacity: int
 
     @staticmethod
-    def around_box(width_m: float, height_m: float, cutoff_m: float, cell_capacity: int,
-                   margin_m: float = 0.0) -> CellGrid:
+    def around_box(
+        width_m: float, height_m: float, cutoff_m: float, cell_capacity: int, margin_m: float = 0.0
+    ) -> CellGrid:
         """Grid covering [-margin, width + margin] x [-margin, height + margin] plus one cell."""
         cell = cutoff_m
         nx = int(math.ceil((width_m + 2 * margin_m) / cell)) + 2
@@ -79,8 +80,14 @@ def _pair_d2(X0: jax.Array, u: jax.Array, i: jax.Array, j: jax.Array) -> jax.Arr
 
 
 @jax.named_call
-def build(X0: jax.Array, u: jax.Array, cutoff_m: float, capacity: int, grid: CellGrid,
-          previous: NeighbourList | None = None) -> NeighbourList:
+def build(
+    X0: jax.Array,
+    u: jax.Array,
+    cutoff_m: float,
+    capacity: int,
+    grid: CellGrid,
+    previous: NeighbourList | None = None,
+) -> NeighbourList:
     """Build the (N, capacity) table for positions X0 + u (both (N, 2), m)."""
     n = X0.shape[0]
     C = grid.cell_capacity

@@ -67,8 +67,9 @@ def pair_geometry(model: Model, X0: jax.Array, u: jax.Array, nbrs: NeighbourList
 
 
 @jax.named_call
-def velocity_gradient(pairs: Pairs, v: jax.Array, mass: jax.Array, rho: jax.Array,
-                      corrected: bool = True) -> jax.Array:
+def velocity_gradient(
+    pairs: Pairs, v: jax.Array, mass: jax.Array, rho: jax.Array, corrected: bool = True
+) -> jax.Array:
     """grad_v[i, a, b] = dv_a/dx_b (N, 2, 2), 1/s.
 
     Plain SPH: sum_j (m_j / rho_j) (v_j - v_i)_a dW_ij/dx_i^b. With `corrected` (default) the
@@ -86,9 +87,12 @@ def velocity_gradient(pairs: Pairs, v: jax.Array, mass: jax.Array, rho: jax.Arra
     det = B[:, 0, 0] * B[:, 1, 1] - B[:, 0, 1] * B[:, 1, 0]
     ok = jnp.abs(det) > 0.05  # isolated or nearly collinear neighbourhoods: plain SPH
     inv_det = 1.0 / jnp.where(ok, det, 1.0)
-    Binv = jnp.stack(
-        [jnp.stack([B[:, 1, 1], -B[:, 0, 1]], -1), jnp.stack([-B[:, 1, 0], B[:, 0, 0]], -1)], -2
-    ) * inv_det[:, None, None]
+    Binv = (
+        jnp.stack(
+            [jnp.stack([B[:, 1, 1], -B[:, 0, 1]], -1), jnp.stack([-B[:, 1, 0], B[:, 0, 0]], -1)], -2
+        )
+        * inv_det[:, None, None]
+    )
     eye = jnp.eye(2, dtype=grad.dtype)
     Binv = jnp.where(ok[:, None, None], Binv, eye)
     return jnp.einsum("nac,ncb->nab", grad, Binv)
@@ -145,8 +149,15 @@ def _contract(s3: jax.Array, gw: jax.Array) -> jax.Array:
 
 
 @jax.named_call
-def acceleration(model: Model, params: Params, pairs: Pairs, v: jax.Array, rho: jax.Array,
-                 mass: jax.Array, sigma_eff: jax.Array) -> jax.Array:
+def acceleration(
+    model: Model,
+    params: Params,
+    pairs: Pairs,
+    v: jax.Array,
+    rho: jax.Array,
+    mass: jax.Array,
+    sigma_eff: jax.Array,
+) -> jax.Array:
     """Internal acceleration (N, 2), m/s^2 (eq. 15), without contact forces."""
     idx = pairs.idx
     s_plane = sigma_eff[:, :3]
@@ -175,8 +186,9 @@ def acceleration(model: Model, params: Params, pairs: Pairs, v: jax.Array, rho: 
 
 
 @jax.named_call
-def xsph_correction(pairs: Pairs, v: jax.Array, rho: jax.Array, mass: jax.Array,
-                    eps: jax.Array) -> jax.Array:
+def xsph_correction(
+    pairs: Pairs, v: jax.Array, rho: jax.Array, mass: jax.Array, eps: jax.Array
+) -> jax.Array:
     """XSPH velocity correction (N, 2): -eps sum_j (m_j / rho_ij) (v_i - v_j) W_ij."""
     idx = pairs.idx
     rho_bar = 0.5 * (rho[:, None] + rho[idx])

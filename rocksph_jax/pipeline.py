@@ -101,15 +101,25 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
             save(model, st)
 
     def on_failure(model, st, _good):
-        io.write_run(run_file, meta, curve_so_far(model),
-                     collected["snaps"] + [runner.snapshot_of(st, setup.params)],
-                     _restart(model, st))
+        io.write_run(
+            run_file,
+            meta,
+            curve_so_far(model),
+            collected["snaps"] + [runner.snapshot_of(st, setup.params)],
+            _restart(model, st),
+        )
 
     old = {s: signal.signal(s, _raise_interrupt) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
         out = runner.run_chunked(
-            setup.model, setup.params, state, n_steps, chunk_steps=setup.chunk_steps,
-            progress=progress, label=setup.case["meta"]["name"], on_chunk=on_chunk,
+            setup.model,
+            setup.params,
+            state,
+            n_steps,
+            chunk_steps=setup.chunk_steps,
+            progress=progress,
+            label=setup.case["meta"]["name"],
+            on_chunk=on_chunk,
             on_failure=on_failure,
         )
     except (Interrupted, KeyboardInterrupt):
@@ -128,8 +138,15 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
     onset = _damage_onset_strain(snapshots, curve)
     files = [run_file, out_dir / "stress_strain.csv", out_dir / "case.toml"]
     files += plotting.plot_run(io.read_run(run_file), out_dir)
-    return RunSummary(out_dir, curve_summary(curve, damage_onset_strain=onset), curve,
-                      out.wall_s, state.n, n_steps, files)
+    return RunSummary(
+        out_dir,
+        curve_summary(curve, damage_onset_strain=onset),
+        curve,
+        out.wall_s,
+        state.n,
+        n_steps,
+        files,
+    )
 
 
 def _damage_onset_strain(snapshots, curve) -> float | None:
@@ -140,19 +157,26 @@ def _damage_onset_strain(snapshots, curve) -> float | None:
     return None
 
 
-def run_case(setup: config.Setup, out_dir: str | Path, *, progress: bool = True,
-             snapshots: int = 12) -> RunSummary:
+def run_case(
+    setup: config.Setup, out_dir: str | Path, *, progress: bool = True, snapshots: int = 12
+) -> RunSummary:
     """Run a built case from rest and write all outputs to `out_dir`."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "case.toml").write_text(config.case_to_toml(setup.case))
-    state = initial_state(setup.model, setup.params, setup.particles.X0,
-                          setup.particles.edge_weight)
+    state = initial_state(
+        setup.model, setup.params, setup.particles.X0, setup.particles.edge_weight
+    )
     return _execute(setup, state, out_dir, None, [], setup.n_steps, progress, snapshots)
 
 
-def resume_run(run_file: str | Path, out_dir: str | Path | None = None, *,
-               progress: bool = True, snapshots: int = 12) -> RunSummary:
+def resume_run(
+    run_file: str | Path,
+    out_dir: str | Path | None = None,
+    *,
+    progress: bool = True,
+    snapshots: int = 12,
+) -> RunSummary:
     """Continue a run from the restart state in `run_file` to its case's final strain."""
     run = io.read_run(run_file)
     setup = config.build(run["meta"]["case"])
@@ -170,5 +194,13 @@ def resume_run(run_file: str | Path, out_dir: str | Path | None = None, *,
     out_dir = Path(out_dir) if out_dir is not None else Path(run_file).parent
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "case.toml").write_text(config.case_to_toml(setup.case))
-    return _execute(setup, state, out_dir, run["curve"], run["snapshots"],
-                    setup.n_steps - done, progress, snapshots)
+    return _execute(
+        setup,
+        state,
+        out_dir,
+        run["curve"],
+        run["snapshots"],
+        setup.n_steps - done,
+        progress,
+        snapshots,
+    )

@@ -25,8 +25,15 @@ import numpy as np
 from rocksph_jax.integrate import Record, rebuild_neighbours, simulate
 from rocksph_jax.state import Model, Params, State
 
-__all__ = ["SimulationError", "RunOutput", "run_chunked", "record_to_curve", "snapshot_of",
-           "grow_capacity", "Progress"]
+__all__ = [
+    "SimulationError",
+    "RunOutput",
+    "run_chunked",
+    "record_to_curve",
+    "snapshot_of",
+    "grow_capacity",
+    "Progress",
+]
 
 
 class SimulationError(RuntimeError):
@@ -125,11 +132,19 @@ def _first_bad(state: State) -> tuple[int, str]:
     return -1, ""
 
 
-def run_chunked(model: Model, params: Params, state: State, n_steps: int, *,
-                chunk_steps: int = 500, snapshot_every: int | None = None,
-                progress: bool = True, label: str = "run",
-                on_chunk: Callable[[Model, State, Record], None] | None = None,
-                on_failure: Callable[[Model, State, Record], None] | None = None) -> RunOutput:
+def run_chunked(
+    model: Model,
+    params: Params,
+    state: State,
+    n_steps: int,
+    *,
+    chunk_steps: int = 500,
+    snapshot_every: int | None = None,
+    progress: bool = True,
+    label: str = "run",
+    on_chunk: Callable[[Model, State, Record], None] | None = None,
+    on_failure: Callable[[Model, State, Record], None] | None = None,
+) -> RunOutput:
     """Run `n_steps` in chunks of `chunk_steps` (both multiples of model.record_every)."""
     rec_every = model.record_every
     if chunk_steps % rec_every or n_steps % rec_every:
@@ -161,7 +176,8 @@ def run_chunked(model: Model, params: Params, state: State, n_steps: int, *,
             k = int(np.argmin(rec.finite))
             t_bad = float(rec.time_s[k])
             raise SimulationError(
-                f"non-finite {field} at particle {i} by step {int(state.step) + (k + 1) * rec_every}"
+                f"non-finite {field} at particle {i} by step "
+                f"{int(state.step) + (k + 1) * rec_every}"
                 f" (t = {t_bad:.6e} s); last good state is step {int(state.step)}"
             )
         state, done = new_state, done + n

@@ -82,8 +82,15 @@ class Model:
             "None (hard) or > 0",
             self.sharpness,
         )
-        _check(self.dtype in ("float32", "float64"), "numerics.dtype", "float32|float64", self.dtype)
-        _check(self.neighbour_capacity >= 4, "numerics.neighbour_capacity", ">= 4", self.neighbour_capacity)
+        _check(
+            self.dtype in ("float32", "float64"), "numerics.dtype", "float32|float64", self.dtype
+        )
+        _check(
+            self.neighbour_capacity >= 4,
+            "numerics.neighbour_capacity",
+            ">= 4",
+            self.neighbour_capacity,
+        )
         _check(self.cell_capacity >= 1, "numerics.cell_capacity", ">= 1", self.cell_capacity)
         _check(0 < self.skin_over_dx <= 2, "numerics.skin_over_dx", "(0, 2]", self.skin_over_dx)
         _check(self.record_every >= 1, "numerics.record_every", ">= 1", self.record_every)
@@ -156,9 +163,7 @@ class Params:
         _check(v["shear_modulus_pa"] > 0, "material.shear_modulus", "> 0", v["shear_modulus_pa"])
         K, G = v["bulk_modulus_pa"], v["shear_modulus_pa"]
         nu = (3 * K - 2 * G) / (2 * (3 * K + G))
-        _check(
-            -1.0 < nu < 0.5, "material (bulk, shear) moduli", "Poisson ratio in (-1, 0.5)", nu
-        )
+        _check(-1.0 < nu < 0.5, "material (bulk, shear) moduli", "Poisson ratio in (-1, 0.5)", nu)
         _check(v["cohesion_pa"] > 0, "material.cohesion", "> 0", v["cohesion_pa"])
         _check(
             0 <= v["residual_cohesion_pa"] <= v["cohesion_pa"],
@@ -178,10 +183,22 @@ class Params:
             "[0, friction_angle]",
             v["dilatancy_angle_rad"],
         )
-        _check(v["softening_threshold"] > 0, "material.softening_threshold", "> 0", v["softening_threshold"])
+        _check(
+            v["softening_threshold"] > 0,
+            "material.softening_threshold",
+            "> 0",
+            v["softening_threshold"],
+        )
         _check(v["weibull_m"] > 0, "material.weibull_m", "> 0", v["weibull_m"])
-        _check(v["platen_speed_m_s"] >= 0, "loading.platen_speed_m_s", ">= 0", v["platen_speed_m_s"])
-        _check(0 <= v["platen_friction"] <= 2, "loading.platen_friction", "[0, 2]", v["platen_friction"])
+        _check(
+            v["platen_speed_m_s"] >= 0, "loading.platen_speed_m_s", ">= 0", v["platen_speed_m_s"]
+        )
+        _check(
+            0 <= v["platen_friction"] <= 2,
+            "loading.platen_friction",
+            "[0, 2]",
+            v["platen_friction"],
+        )
         _check(v["ramp_time_s"] >= 0, "loading.ramp_time_s", ">= 0", v["ramp_time_s"])
         _check(v["dt_s"] > 0, "numerics.dt", "> 0", v["dt_s"])
         _check(0 <= v["contact_chi"] < 1, "numerics.contact_chi", "[0, 1)", v["contact_chi"])

@@ -42,8 +42,7 @@ def _lattice_pairs(n=13, dx=1.0e-3, h_over_dx=1.3):
 
     i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     X0 = jnp.asarray(np.stack([(i.ravel() + 0.5) * dx, (j.ravel() + 0.5) * dx], -1))
-    model = Model(width_m=n * dx, height_m=n * dx, dx_m=dx, h_over_dx=h_over_dx,
-                  dtype="float64")
+    model = Model(width_m=n * dx, height_m=n * dx, dx_m=dx, h_over_dx=h_over_dx, dtype="float64")
     u = jnp.zeros_like(X0)
     nbrs = integrate.rebuild_neighbours(model, X0, u)
     return X0, physics.pair_geometry(model, X0, u, nbrs)

@@ -21,8 +21,9 @@ def test_random_cloud_equals_brute_force(seed):
     rng = np.random.default_rng(seed)
     X0 = rng.uniform([0, 0], [0.02, 0.03], size=(600, 2))
     cutoff = 2.9e-3
-    nl = neighbours.build(jnp.asarray(X0), jnp.zeros_like(jnp.asarray(X0)), cutoff, 48,
-                          _grid(cutoff, 24))
+    nl = neighbours.build(
+        jnp.asarray(X0), jnp.zeros_like(jnp.asarray(X0)), cutoff, 48, _grid(cutoff, 24)
+    )
     assert not bool(nl.overflow)
     assert _as_sets(nl) == neighbours.brute_force(X0, cutoff)
 
@@ -52,8 +53,9 @@ def test_overflow_is_detected_and_sticky():
     assert bool(small.overflow)
     need = int(small.max_count)
     assert need > 8
-    again = neighbours.build(X0, jnp.zeros_like(X0), cutoff, 8, _grid(cutoff, 64, 0.01, 0.01),
-                             previous=small)
+    again = neighbours.build(
+        X0, jnp.zeros_like(X0), cutoff, 8, _grid(cutoff, 64, 0.01, 0.01), previous=small
+    )
     assert bool(again.overflow)  # sticky
     big = neighbours.build(X0, jnp.zeros_like(X0), cutoff, need, _grid(cutoff, 64, 0.01, 0.01))
     assert not bool(big.overflow)
@@ -65,8 +67,9 @@ def test_overflow_is_detected_and_sticky():
 
 def test_needs_rebuild_at_half_skin():
     X0 = jnp.zeros((4, 2))
-    nl = neighbours.build(X0 + jnp.arange(4.0)[:, None] * 1e-3, jnp.zeros((4, 2)), 3e-3, 4,
-                          _grid(3e-3, 8))
+    nl = neighbours.build(
+        X0 + jnp.arange(4.0)[:, None] * 1e-3, jnp.zeros((4, 2)), 3e-3, 4, _grid(3e-3, 8)
+    )
     u = jnp.zeros((4, 2)).at[2, 0].set(0.24e-3)
     assert not bool(neighbours.needs_rebuild(nl, u, 0.5e-3))
     assert bool(neighbours.needs_rebuild(nl, u.at[2, 0].set(0.26e-3), 0.5e-3))

@@ -54,7 +54,9 @@ def test_chunked_equals_single_call_and_overflow_is_recovered():
     st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
     single, rec = jax.jit(integrate.simulate, static_argnums=(0, 3))(s.model, s.params, st, n)
     chunked = runner.run_chunked(s.model, s.params, st, n, chunk_steps=100, progress=False)
-    for a, b in zip(jax.tree_util.tree_leaves(single), jax.tree_util.tree_leaves(chunked.state)):
+    for a, b in zip(
+        jax.tree_util.tree_leaves(single), jax.tree_util.tree_leaves(chunked.state), strict=True
+    ):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     np.testing.assert_array_equal(np.asarray(rec.top_force_n_m), chunked.records.top_force_n_m)
     # deliberately too small neighbour table: detected, enlarged, chunk rerun -> same numbers
@@ -63,16 +65,20 @@ def test_chunked_equals_single_call_and_overflow_is_recovered():
     assert bool(st8.nbrs.overflow)
     rec8 = runner.run_chunked(small, s.params, st8, n, chunk_steps=100, progress=False)
     assert rec8.model.neighbour_capacity >= int(st8.nbrs.max_count)
-    np.testing.assert_allclose(rec8.records.top_force_n_m, chunked.records.top_force_n_m,
-                               rtol=1e-10, atol=1e-6)
+    np.testing.assert_allclose(
+        rec8.records.top_force_n_m, chunked.records.top_force_n_m, rtol=1e-10, atol=1e-6
+    )
 
 
 def test_longitudinal_wave_speed():
     """A velocity pulse in a 100 x 10 mm strip confined by fixed frictionless platens."""
     s = _sph.setup(
         "intact_elastic_frictionless.toml",
-        "specimen.width_mm=100", "specimen.height_mm=10", "specimen.dx_mm=1",
-        'numerics.dtype="float64"', "numerics.record_every=1",
+        "specimen.width_mm=100",
+        "specimen.height_mm=10",
+        "specimen.dx_mm=1",
+        'numerics.dtype="float64"',
+        "numerics.record_every=1",
     )
     params = s.params.replace(platen_speed_m_s=jnp.zeros(()))  # fixed platens
     X0 = s.particles.X0
@@ -80,7 +86,9 @@ def test_longitudinal_wave_speed():
     v0[:, 0] = 0.05 * np.exp(-(((X0[:, 0] - 0.02) / 0.004) ** 2))
     st = integrate.initial_state(s.model, params, X0, s.particles.edge_weight, v0=v0)
     mid = np.abs(X0[:, 1] - 0.0055) < 1e-6
-    stations = [int(np.nonzero(mid & (np.abs(X0[:, 0] - x) < 1e-6))[0][0]) for x in (0.0405, 0.0805)]
+    stations = [
+        int(np.nonzero(mid & (np.abs(X0[:, 0] - x) < 1e-6))[0][0]) for x in (0.0405, 0.0805)
+    ]
     n = int(np.ceil(75e-6 / float(params.dt_s)))
 
     def body(state, _):
@@ -118,8 +126,7 @@ def test_momentum_conservation_without_platens(physics):
     sig0 = rng.normal(0, 5e6, (n, 4))
     if physics == "central":
         params = params.replace(shear_modulus_pa=jnp.asarray(1e-20 * K))
-        model = model.replace(plasticity=False, damage=False, artificial_stress=False,
-                              xsph=False)
+        model = model.replace(plasticity=False, damage=False, artificial_stress=False, xsph=False)
         sig0[:, :2] = sig0[:, [3]]  # isotropic
         sig0[:, 2] = 0.0
     st = integrate.initial_state(model, params, X0, s.particles.edge_weight, v0=v0, sigma0=sig0)

@@ -1,0 +1,199 @@
+"""Fit parameters: case-file names, units, bounds and unconstrained (latent) coordinates.
+
+A fit parameter is named by its case-file key (`cohesion_MPa`, `weibull_m`, ...) and carries a
+value in the user's unit (MPa, degrees, fractions, log10(m^-3)). The optimiser works on a latent
+vector z (one unconstrained real per parameter):
+
+* `sigmoid` (both bounds finite): x = lo + (hi - lo) sigmoid(z). Near the lower bound (x << hi,
+  the usual case: cohesion 15 MPa in (0, 1000]) this is x ~ lo + (hi - lo) e^z, i.e. a log
+  coordinate, so a latent step is a relative change of x.
+* `softplus` (lower bound only): x = lo + scale softplus(z).
+* `identity`: x = lo_shift + scale z (no bound).
+
+`log10 k` is already a log parameter and is bounded linearly by sigmoid. Everything here is
+jnp-traceable except the host-side constructors; `apply` writes the SI values into `Params`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rocksph_jax.state import Params
+
+__all__ = ["ParamSpec", "PARAMETERS", "spec", "specs", "to_latent", "from_latent", "apply",
+           "user_to_si", "si_to_user", "latent_slope", "params_value", "parse_assignments"]
+
+Kind = Literal["sigmoid", "softplus", "identity"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamSpec:
+    """One fit parameter. `name` is the case key ([material] or [loading]), `field` the Params
+    entry it sets, `unit` the user's unit, `si_factor` the factor user -> SI (deg -> rad for
+    angles), [`lo`, `hi`] the bounds in user units, `kind` the latent transform, `scale` the
+    user-unit scale of `softplus`/`identity`."""
+
+    name: str
+    field: str
+    section: str
+    unit: str
+    si_factor: float
+    lo: float
+    hi: float
+    kind: Kind = "sigmoid"
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("sigmoid", "softplus", "identity"):
+            raise ValueError(f"{self.name}: transform {self.kind!r} is out of range: allowed "
+                             "'sigmoid', 'softplus', 'identity'")
+        if self.kind == "sigmoid" and not (math.isfinite(self.lo) and math.isfinite(self.hi)
+                                           and self.lo < self.hi):
+            raise ValueError(f"{self.name}: bounds [{self.lo}, {self.hi}] are out of range: "
+                             "allowed finite lo < hi for a sigmoid transform")
+        if self.scale <= 0:
+            raise ValueError(f"{self.name}: scale = {self.scale} is out of range: allowed > 0")
+
+    def with_bounds(self, lo: float | None = None, hi: float | None = None) -> ParamSpec:
+        """A copy with narrower (or other) bounds in user units."""
+        return dataclasses.replace(self, lo=self.lo if lo is None else float(lo),
+                                   hi=self.hi if hi is None else float(hi))
+
+
+_DEG = math.pi / 180.0
+# Bounds are the case file's allowed ranges (rocksph_jax.defaults), open ends kept open by the
+# sigmoid; residual cohesion <= cohesion is not enforced here (the fit reports it).
+PARAMETERS: dict[str, ParamSpec] = {p.name: p for p in (
+    ParamSpec("cohesion_MPa", "cohesion_pa", "material", "MPa", 1e6, 0.0, 1000.0),
+    ParamSpec("residual_cohesion_MPa", "residual_cohesion_pa", "material", "MPa", 1e6, 0.0,
+              1000.0),
+    ParamSpec("friction_angle_deg", "friction_angle_rad", "material", "deg", _DEG, 0.0, 90.0),
+    ParamSpec("softening_threshold", "softening_threshold", "material", "1", 1.0, 0.0, 1.0),
+    ParamSpec("weibull_log10_k", "weibull_log10_k", "material", "log10(m^-3)", 1.0, 0.0, 100.0),
+    ParamSpec("weibull_m", "weibull_m", "material", "1", 1.0, 0.0, 100.0),
+    ParamSpec("platen_friction", "platen_friction", "loading", "1", 1.0, 0.0, 2.0),
+)}
+
+
+def spec(name: str) -> ParamSpec:
+    """The `ParamSpec` of a case key; ValueError naming the allowed keys otherwise."""
+    if name not in PARAMETERS:
+        raise ValueError(f"fit parameter {name!r} is not supported: allowed "
+                         + ", ".join(PARAMETERS))
+    return PARAMETERS[name]
+
+
+def specs(names: Sequence[str]) -> tuple[ParamSpec, ...]:
+    """Specs of several names (no duplicates)."""
+    names = [n.strip() for n in names]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"fit parameters {dup} are given more than once")
+    if not names:
+        raise ValueError("no fit parameter given: allowed " + ", ".join(PARAMETERS))
+    return tuple(spec(n) for n in names)
+
+
+def _check_inside(s: ParamSpec, x: float) -> None:
+    if not math.isfinite(x):
+        raise ValueError(f"{s.name} = {x!r} is not finite")
+    if s.kind == "sigmoid" and not (s.lo < x < s.hi):
+        raise ValueError(f"{s.name} = {x!r} {s.unit} is out of range: allowed ({s.lo:g}, "
+                         f"{s.hi:g}) (strictly inside the fit bounds)")
+    if s.kind == "softplus" and not x > s.lo:
+        raise ValueError(f"{s.name} = {x!r} {s.unit} is out of range: allowed > {s.lo:g}")
+
+
+def to_latent(spec_list: Sequence[ParamSpec], values: Sequence[float]) -> np.ndarray:
+    """User-unit values -> latent z (float64 numpy, host side; the inverse of `from_latent`)."""
+    z = []
+    for s, x in zip(spec_list, values, strict=True):
+        x = float(x)
+        _check_inside(s, x)
+        if s.kind == "sigmoid":
+            f = (x - s.lo) / (s.hi - s.lo)
+            z.append(math.log(f) - math.log1p(-f))
+        elif s.kind == "softplus":
+            y = (x - s.lo) / s.scale
+            z.append(y + math.log(-math.expm1(-y)))  # inverse softplus, stable for large y
+        else:
+            z.append((x - s.lo) / s.scale)
+    return np.asarray(z, np.float64)
+
+
+def from_latent(spec_list: Sequence[ParamSpec], z: jax.Array) -> jax.Array:
+    """Latent z (P,) -> user-unit values (P,); jnp, differentiable."""
+    out = []
+    for i, s in enumerate(spec_list):
+        zi = z[i]
+        if s.kind == "sigmoid":
+            out.append(s.lo + (s.hi - s.lo) * jax.nn.sigmoid(zi))
+        elif s.kind == "softplus":
+            out.append(s.lo + s.scale * jax.nn.softplus(zi))
+        else:
+            out.append(s.lo + s.scale * zi)
+    return jnp.stack(out)
+
+
+def latent_slope(spec_list: Sequence[ParamSpec], z: np.ndarray) -> np.ndarray:
+    """d x / d z (user units per latent unit), host side, (P,)."""
+    out = []
+    for s, zi in zip(spec_list, np.asarray(z, np.float64), strict=True):
+        if s.kind == "sigmoid":
+            sg = 1.0 / (1.0 + math.exp(-zi))
+            out.append((s.hi - s.lo) * sg * (1.0 - sg))
+        elif s.kind == "softplus":
+            out.append(s.scale / (1.0 + math.exp(-zi)))
+        else:
+            out.append(s.scale)
+    return np.asarray(out)
+
+
+def user_to_si(s: ParamSpec, x):
+    """User unit -> SI (Pa, rad, 1)."""
+    return x * s.si_factor
+
+
+def si_to_user(s: ParamSpec, x):
+    """SI -> user unit."""
+    return x / s.si_factor
+
+
+def apply(params: Params, spec_list: Sequence[ParamSpec], values_user: jax.Array) -> Params:
+    """`params` with the fit parameters set from user-unit values (P,) (traceable)."""
+    changes = {}
+    for i, s in enumerate(spec_list):
+        leaf = getattr(params, s.field)
+        changes[s.field] = jnp.asarray(user_to_si(s, values_user[i]), leaf.dtype)
+    return params.replace(**changes)
+
+
+def params_value(params: Params, spec_list: Sequence[ParamSpec]) -> np.ndarray:
+    """The current user-unit values of the fit parameters in `params` (host, float64)."""
+    return np.asarray([si_to_user(s, float(getattr(params, s.field))) for s in spec_list])
+
+
+def parse_assignments(items: Sequence[str], allowed: Mapping[str, ParamSpec] = PARAMETERS
+                      ) -> dict[str, float]:
+    """['cohesion_MPa=12', ...] -> {'cohesion_MPa': 12.0} with named errors."""
+    out: dict[str, float] = {}
+    for text in items:
+        name, sep, value = text.partition("=")
+        name = name.strip()
+        if not sep:
+            raise ValueError(f"--start {text!r}: expected NAME=VALUE")
+        if name not in allowed:
+            raise ValueError(f"--start {text!r}: unknown parameter {name!r}; allowed "
+                             + ", ".join(allowed))
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise ValueError(f"--start {text!r}: cannot read {value.strip()!r} as a number") from None
+    return out
