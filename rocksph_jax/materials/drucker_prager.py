@@ -87,6 +87,7 @@ def tension_cap(
     return jnp.where(ok, i1 - excess / jnp.where(ok, alpha_phi, 1.0), i1)
 
 
+@jax.named_call
 def return_factors(
     i1: jax.Array,
     sqrt_j2: jax.Array,
