@@ -71,33 +71,34 @@ def test_chunked_equals_single_call_and_overflow_is_recovered():
 
 
 def test_longitudinal_wave_speed():
-    """A velocity pulse in a 100 x 10 mm strip confined by fixed frictionless platens."""
+    """A plane velocity pulse crossing a 100 x 40 mm block (no platens): on the centre line the
+    front is in uniaxial strain (free-surface releases trail behind it), so it travels at c_l."""
     s = _sph.setup(
         "intact_elastic_frictionless.toml",
         "specimen.width_mm=100",
-        "specimen.height_mm=10",
+        "specimen.height_mm=40",
         "specimen.dx_mm=1",
         'numerics.dtype="float64"',
         "numerics.record_every=1",
     )
-    params = s.params.replace(platen_speed_m_s=jnp.zeros(()))  # fixed platens
+    model = s.model.replace(platens=False)
     X0 = s.particles.X0
     v0 = np.zeros_like(X0)
-    v0[:, 0] = 0.05 * np.exp(-(((X0[:, 0] - 0.02) / 0.004) ** 2))
-    st = integrate.initial_state(s.model, params, X0, s.particles.edge_weight, v0=v0)
-    mid = np.abs(X0[:, 1] - 0.0055) < 1e-6
+    v0[:, 0] = 0.05 * np.exp(-(((X0[:, 0] - 0.02) / 0.006) ** 2))
+    st = integrate.initial_state(model, s.params, X0, s.particles.edge_weight, v0=v0)
+    mid = np.abs(X0[:, 1] - 0.0205) < 1e-6
     stations = [
         int(np.nonzero(mid & (np.abs(X0[:, 0] - x) < 1e-6))[0][0]) for x in (0.0405, 0.0805)
     ]
-    n = int(np.ceil(75e-6 / float(params.dt_s)))
+    n = int(np.ceil(45e-6 / float(s.params.dt_s)))
 
     def body(state, _):
-        state, _ = integrate.step(s.model, params, state)
+        state, _ = integrate.step(model, s.params, state)
         return state, state.v[jnp.array(stations), 0]
 
     _, hist = jax.jit(lambda st: jax.lax.scan(body, st, None, length=n))(st)
     hist = np.asarray(hist)
-    dt = float(params.dt_s)
+    dt = float(s.params.dt_s)
     peaks = []
     for k in range(2):  # first local maximum above 30 % of the largest (the direct pulse)
         h = hist[:, k]
@@ -106,6 +107,7 @@ def test_longitudinal_wave_speed():
         a, b, c = hist[i - 1, k], hist[i, k], hist[i + 1, k]
         peaks.append((i + 1 + 0.5 * (a - c) / (a - 2 * b + c)) * dt)  # parabolic refinement
     c = 0.04 / (peaks[1] - peaks[0])
+    print(f"measured c_l = {c:.1f} m/s (analytic {C_L:.1f})")
     assert abs(c / C_L - 1) < 0.05, c
 
 
