@@ -115,15 +115,13 @@ def build(
     valid = valid & (cand != rows[:, None]) & (d2 < cutoff_m * cutoff_m)
 
     n_found = jnp.sum(valid, axis=1)
-    k = min(capacity, 9 * C)
-    score = jnp.where(valid, 9 * C - jnp.arange(9 * C, dtype=jnp.int32)[None, :], -1)
-    _, take = jax.lax.top_k(score, k)
-    idx = jnp.take_along_axis(cand, take, axis=1)
-    mask = jnp.take_along_axis(valid, take, axis=1)
-    if k < capacity:  # the table is wider than what the cells can hold: pad
-        pad = capacity - k
-        idx = jnp.concatenate([idx, jnp.zeros((n, pad), jnp.int32)], axis=1)
-        mask = jnp.concatenate([mask, jnp.zeros((n, pad), bool)], axis=1)
+    # compaction: the j-th valid candidate of a row goes to slot j (slot K is a discard bin);
+    # a cumsum + scatter is ~8x faster on CPU than top_k / argsort over the candidate rows
+    slot_of = jnp.cumsum(valid, axis=1, dtype=jnp.int32) - 1
+    slot_of = jnp.where(valid & (slot_of < capacity), slot_of, capacity)
+    table = jnp.broadcast_to(rows[:, None], (n, capacity + 1))
+    idx = table.at[rows[:, None], slot_of].set(cand)[:, :capacity]
+    mask = jnp.arange(capacity, dtype=jnp.int32)[None, :] < jnp.minimum(n_found, capacity)[:, None]
     idx = jnp.where(mask, idx, rows[:, None])
 
     max_count = jnp.max(n_found).astype(jnp.int32)
