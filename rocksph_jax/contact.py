@@ -10,6 +10,22 @@ the tangential slip velocity v_t (the platens do not move sideways):
 
 Coulomb with a stick limit (a force that would reverse the slip in one step is capped), with the
 direction the paper's eq. 27 leaves out. Forces per unit thickness (N/m); masses kg/m.
+
+Mirror (ghost) boundary (`Model.platen_boundary = "ghost"`, the default; docs/platens.md). A
+particle near a platen has a one-sided kernel: with the penalty alone the rows in contact carry
+~25 % more axial stress than the interior and decide the intact strength. `ghost_pairs` completes
+the kernel of each particle i near its platen (the nearer one) with the mirror images, across the
+platen plane, of its neighbours j and of itself: position mirrored, stress mirrored (xy sign
+flipped), velocity mirrored (normal component about the platen velocity, tangential unchanged:
+free slip; friction is the separate tangential force below). Mirror distance >= real distance
+for particles on the same side, so the neighbour table already holds every image within 2h. A
+ghost pair (i, j') is active while i and j are both in compressive contact: sigma_yy <= 0 at the
+start of the step (a particle at rest touching the plane is in contact), centre inside the plane,
+and some particle of the neighbourhood within d0 + `GHOST_CONTACT_GAP` dx of the plane
+(unilateral: a particle that goes tensile or moves away is released). The platen force on i is
+the momentum exchange with its ghosts (`physics.ghost_acceleration`); the reactions are their
+sums, and their compressive normal part carries the friction. The penalty stays as a backstop
+at d0 `GHOST_BACKSTOP` (the loaded contact row sits at d0 (1 - eps_yy), where it is idle).
 """
 
 from __future__ import annotations
@@ -19,11 +35,18 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from rocksph_jax import smooth
-from rocksph_jax.loading import platen_displacement
-from rocksph_jax.state import Model, Params
+from rocksph_jax import kernels, smooth
+from rocksph_jax.loading import platen_displacement, platen_velocity
+from rocksph_jax.state import YY, Model, Params
 
-__all__ = ["PlatenForces", "platen_forces"]
+__all__ = ["PlatenForces", "platen_forces", "Ghosts", "ghost_pairs", "mirror_vector"]
+
+# A neighbourhood is in contact while its particle nearest the plane is within the stand-off
+# plus this fraction of dx (the contact row sits at the stand-off d0 = dx / 2).
+GHOST_CONTACT_GAP = 0.1
+# With ghosts the penalty is a backstop only: it acts once a particle centre is closer to the
+# plane than this fraction of the stand-off (the contact row sits at d0 (1 - eps_yy) when loaded).
+GHOST_BACKSTOP = 0.5
 
 
 @jax.tree_util.register_dataclass
@@ -53,11 +76,23 @@ def _friction(
 
 @jax.named_call
 def platen_forces(
-    model: Model, params: Params, pos: jax.Array, v: jax.Array, mass: jax.Array, time_s: jax.Array
+    model: Model,
+    params: Params,
+    pos: jax.Array,
+    v: jax.Array,
+    mass: jax.Array,
+    time_s: jax.Array,
+    ghost_force: jax.Array | None = None,
+    ghost_top: jax.Array | None = None,
 ) -> PlatenForces:
-    """Contact forces of both platens on particles at `pos` (N, 2) with velocities `v` (N, 2)."""
+    """Contact forces of both platens on particles at `pos` (N, 2) with velocities `v` (N, 2).
+
+    With the ghost boundary, `ghost_force` (N, 2) is the force of the mirror images on each
+    particle (N/m) and `ghost_top` (N,) bool says which platen it belongs to: it is added to the
+    penalty, counted in the reactions, and its compressive normal part carries the friction.
+    """
     dt = params.dt_s
-    d0 = model.standoff_m
+    d0 = model.standoff_m * (1.0 if ghost_force is None else GHOST_BACKSTOP)
     y = pos[:, 1]
     top_y = model.height_m - platen_displacement(
         time_s, params.platen_speed_m_s, params.ramp_time_s
@@ -65,13 +100,125 @@ def platen_forces(
     k = (1.0 - params.contact_chi) * 2.0 * mass / (dt * dt)
     fn_bot = k * _penetration(y - d0, model.dx_m, model.sharpness)
     fn_top = k * _penetration(top_y - y - d0, model.dx_m, model.sharpness)
-    fx = jnp.zeros_like(y)
+    zero = jnp.zeros_like(y)
+    gx_bot = gx_top = gn_bot = gn_top = zero
+    if ghost_force is not None:
+        gx_top = jnp.where(ghost_top, ghost_force[:, 0], 0.0)
+        gx_bot = jnp.where(ghost_top, 0.0, ghost_force[:, 0])
+        gn_top = jnp.where(ghost_top, -ghost_force[:, 1], 0.0)
+        gn_bot = jnp.where(ghost_top, 0.0, ghost_force[:, 1])
+    fx = gx_bot + gx_top
+    top_t, bottom_t = -jnp.sum(gx_top), -jnp.sum(gx_bot)
     if model.friction:
-        ft_bot = _friction(fn_bot, v[:, 0], mass, params.platen_friction, dt, model)
-        ft_top = _friction(fn_top, v[:, 0], mass, params.platen_friction, dt, model)
-        fx = ft_bot + ft_top
-        top_t, bottom_t = -jnp.sum(ft_top), -jnp.sum(ft_bot)
-    else:
-        top_t = bottom_t = jnp.zeros((), y.dtype)
-    force = jnp.stack([fx, fn_bot - fn_top], axis=-1)
-    return PlatenForces(force, jnp.sum(fn_top), jnp.sum(fn_bot), top_t, bottom_t)
+        # the compressive normal force of each particle carries Coulomb friction
+        scale = params.cohesion_pa * model.dx_m  # natural force scale (N/m) of the switch
+        press_bot = fn_bot + smooth.relu(gn_bot / scale, model.sharpness) * scale
+        press_top = fn_top + smooth.relu(gn_top / scale, model.sharpness) * scale
+        ft_bot = _friction(press_bot, v[:, 0], mass, params.platen_friction, dt, model)
+        ft_top = _friction(press_top, v[:, 0], mass, params.platen_friction, dt, model)
+        fx = fx + ft_bot + ft_top
+        top_t, bottom_t = top_t - jnp.sum(ft_top), bottom_t - jnp.sum(ft_bot)
+    force = jnp.stack([fx, (fn_bot + gn_bot) - (fn_top + gn_top)], axis=-1)
+    return PlatenForces(
+        force, jnp.sum(fn_top + gn_top), jnp.sum(fn_bot + gn_bot), top_t, bottom_t
+    )
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Ghosts:
+    """Mirror images of each particle's neighbours (K slots, the table's idx) and of itself
+    (slot K) across the plane of its nearer platen.
+
+    idx (N, K+1); rij (N, K+1, 2) = x_i - x_ghost (m); r (N, K+1) safe norm; w (N, K+1) and
+    gw (N, K+1, 2) kernel and grad_i W already multiplied by the pair's contact gate (0 on
+    padded, out-of-contact and out-of-range slots); wall_vy (N,) the y velocity of i's platen
+    (m/s); top (N,) bool, i's platen is the top one; gate (N,) i's contact gate in [0, 1].
+    """
+
+    idx: jax.Array
+    rij: jax.Array
+    r: jax.Array
+    w: jax.Array
+    gw: jax.Array
+    wall_vy: jax.Array
+    top: jax.Array
+    gate: jax.Array
+
+
+def _compressive(x: jax.Array, sharpness: float | None) -> jax.Array:
+    """[x >= 0] for x = -sigma_yy / c0: a particle at rest (sigma = 0) touching the plane is in
+    contact, so the ghosts carry the load from the first step, and any tension releases it.
+    Smooth twin: sigmoid(s x + 2), ~0.9 at rest."""
+    if sharpness is None:
+        return (x >= 0).astype(x.dtype)
+    return jax.nn.sigmoid(sharpness * x + 2.0)
+
+
+def mirror_vector(a: jax.Array, wall_vy: jax.Array) -> jax.Array:
+    """Mirror velocities a (N, M, 2) gathered at ghost slots across horizontal platens moving at
+    wall_vy (N,): tangential unchanged, normal mirrored about the platen velocity."""
+    return jnp.stack([a[..., 0], 2.0 * wall_vy[:, None] - a[..., 1]], axis=-1)
+
+
+def _gaps(model: Model, params: Params, X0: jax.Array, u: jax.Array, time_s: jax.Array):
+    """Distances of the particle centres from the bottom and top planes (N,), inward positive,
+    formed from X0 and u separately so float32 keeps its digits near the top platen."""
+    d = platen_displacement(time_s, params.platen_speed_m_s, params.ramp_time_s)
+    bottom = X0[:, 1] + u[:, 1]
+    top = (model.height_m - X0[:, 1]) - (u[:, 1] + d)
+    return bottom, top
+
+
+@jax.named_call
+def ghost_pairs(
+    model: Model,
+    params: Params,
+    X0: jax.Array,
+    u: jax.Array,
+    idx: jax.Array,
+    mask: jax.Array,
+    rij: jax.Array,
+    sigma: jax.Array,
+    time_s: jax.Array,
+) -> Ghosts:
+    """Ghost geometry and contact gates for the step (see the module docstring).
+
+    idx, mask (N, K) the neighbour table, rij (N, K, 2) the real pair vectors, sigma (N, 4) the
+    stress at the start of the step (decides compressive contact), time_s the current time.
+    """
+    n = X0.shape[0]
+    h, dx = model.h_m, model.dx_m
+    dtype = X0.dtype
+    g_bot, g_top = _gaps(model, params, X0, u, time_s)
+    top = g_top < g_bot
+    g_i = jnp.where(top, g_top, g_bot)
+    g_j = jnp.where(top[:, None], g_top[idx], g_bot[idx])  # j's gap to i's platen
+    side = jnp.where(top, -1.0, 1.0).astype(dtype)  # sign of (x_i - x_ghost)_y
+
+    # contact gate of each particle: compressive normal stress, inside the plane, and the
+    # neighbourhood touching the plane
+    sharp = model.sharpness
+    g_near = jnp.minimum(g_i, jnp.min(jnp.where(mask, g_j, jnp.inf), axis=1))
+    reach = (model.standoff_m + GHOST_CONTACT_GAP * dx - g_near) / dx
+    gate = (
+        _compressive(-sigma[:, YY] / params.cohesion_pa, sharp)
+        * smooth.step(g_i / dx, sharp)
+        * smooth.step(reach, sharp)
+    )
+
+    idx_g = jnp.concatenate([idx, jnp.arange(n, dtype=idx.dtype)[:, None]], axis=1)
+    gate_j = jnp.concatenate([jnp.where(mask, gate[idx], 0.0), gate[:, None]], axis=1)
+    pair_gate = gate[:, None] * gate_j  # (N, K+1)
+    gsum = jnp.concatenate([g_i[:, None] + g_j, 2.0 * g_i[:, None]], axis=1)
+    rx = jnp.concatenate([rij[..., 0], jnp.zeros((n, 1), dtype)], axis=1)
+    rg = jnp.stack([rx, side[:, None] * gsum], axis=-1)
+    r2 = rx * rx + gsum * gsum
+    ok = (pair_gate > 0) & (gsum > 0) & (r2 < 4.0 * h * h)
+    # double where: inactive slots never reach sqrt or a division
+    r = jnp.sqrt(jnp.where(ok, r2, h * h))
+    w = jnp.where(ok, pair_gate * kernels.w(r, h), 0.0)
+    gw = jnp.where(ok[..., None], pair_gate[..., None] * kernels.grad_w(rg, r, h), 0.0)
+    speed = platen_velocity(time_s, params.platen_speed_m_s, params.ramp_time_s)
+    wall_vy = jnp.where(top, -speed, jnp.zeros_like(speed)).astype(dtype)
+    return Ghosts(idx_g, rg, r, w, gw, wall_vy, top, gate)

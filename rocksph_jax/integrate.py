@@ -6,6 +6,10 @@ Kick-drift-kick leapfrog with dt = CFL h / (c_l + max |v|) fixed per run (Params
     u_{n+1} = u_n + dt (v_half + XSPH correction)          (neighbour rebuild if needed)
     rates at x_{n+1} from v_half -> rho, stress, damage, plastic strain at n+1
     a_{n+1} = internal (eq. 15) + platen contact / m
+
+With `Model.platen_boundary = "ghost"` the mirror images across the platens (contact.Ghosts,
+gated by the contact state at the start of the step) join the velocity gradient, continuity,
+XSPH and the momentum equation; their momentum exchange is the platen force (docs/platens.md).
     v_{n+1} = v_half + dt/2 a_{n+1}
 
 The XSPH correction used in the drift is the one computed in the previous step's force pass
@@ -72,14 +76,33 @@ def _maybe_rebuild(model: Model, state: State, u: jax.Array) -> neighbours.Neigh
     )
 
 
-def _forces(model: Model, params: Params, state: State, pairs, v, sigma_eff, time_s):
+def _uses_ghosts(model: Model) -> bool:
+    return model.platens and model.platen_boundary == "ghost"
+
+
+def _ghosts(model: Model, params: Params, X0, u, nbrs, pairs, sigma, time_s):
+    if not _uses_ghosts(model):
+        return None
+    return contact.ghost_pairs(
+        model, params, X0, u, nbrs.idx, nbrs.mask, pairs.rij, sigma, time_s
+    )
+
+
+def _forces(model: Model, params: Params, state: State, pairs, v, sigma_eff, time_s, ghosts=None):
     """Total acceleration (N, 2) and platen reactions at the state's positions."""
-    acc = physics.acceleration(model, params, pairs, v, state.rho, state.mass_kg_m, sigma_eff)
+    mass = state.mass_kg_m
+    acc = physics.acceleration(model, params, pairs, v, state.rho, mass, sigma_eff)
     if not model.platens:
         zero = jnp.zeros((), acc.dtype)
         return acc, (zero, zero, zero)
-    pf = contact.platen_forces(model, params, state.positions, v, state.mass_kg_m, time_s)
-    acc = acc + pf.force / state.mass_kg_m[:, None]
+    ghost_force = ghost_top = None
+    if ghosts is not None:
+        acc_g = physics.ghost_acceleration(model, params, ghosts, v, state.rho, mass, sigma_eff)
+        ghost_force, ghost_top = mass[:, None] * acc_g, ghosts.top
+    pf = contact.platen_forces(
+        model, params, state.positions, v, mass, time_s, ghost_force, ghost_top
+    )
+    acc = acc + pf.force / mass[:, None]
     return acc, (pf.top_n, pf.bottom_n, pf.top_t)
 
 
@@ -94,19 +117,22 @@ def step(model: Model, params: Params, state: State):
     time_s = state.step.astype(dt.dtype) * dt
 
     pairs = physics.pair_geometry(model, state.X0, u, nbrs)
+    ghosts = _ghosts(model, params, state.X0, u, nbrs, pairs, state.sigma, time_s)
     grad_v = physics.velocity_gradient(
-        pairs, v_half, state.mass_kg_m, state.rho, model.gradient_correction
+        pairs, v_half, state.mass_kg_m, state.rho, model.gradient_correction, ghosts
     )
-    rho = state.rho + dt * physics.density_rate(pairs, v_half, state.mass_kg_m)
+    rho = state.rho + dt * physics.density_rate(pairs, v_half, state.mass_kg_m, ghosts)
     sigma, sigma_eff, eps_p, dcbrt, fail = constitutive_update(
         model, params, state.sigma, state.eps_p, state.damage_cbrt, state.fail_mode, grad_v, dt
     )
     state = state.replace(rho=rho, sigma=sigma, eps_p=eps_p, damage_cbrt=dcbrt, fail_mode=fail)
-    acc, reactions = _forces(model, params, state, pairs, v_half, sigma_eff, time_s)
+    acc, reactions = _forces(model, params, state, pairs, v_half, sigma_eff, time_s, ghosts)
     v = v_half + 0.5 * dt * acc
     xsph_dv = state.xsph_dv
     if model.xsph:
-        xsph_dv = physics.xsph_correction(pairs, v_half, rho, state.mass_kg_m, params.xsph_eps)
+        xsph_dv = physics.xsph_correction(
+            pairs, v_half, rho, state.mass_kg_m, params.xsph_eps, ghosts
+        )
     speed = platen_velocity(time_s, params.platen_speed_m_s, params.ramp_time_s)
     work = state.work_j_m + (reactions[0] * speed * dt if model.platens else 0.0)
     state = state.replace(v=v, acc=acc, xsph_dv=xsph_dv, work_j_m=work)
@@ -195,6 +221,8 @@ def initial_state(model: Model, params: Params, X0, edge_weight, v0=None, sigma0
     )
     if sigma0 is not None:  # acceleration of a pre-stressed state
         pairs = physics.pair_geometry(model, X0, u, state.nbrs)
-        acc, _ = _forces(model, params, state, pairs, v, sigma, jnp.zeros((), dt))
+        t0 = jnp.zeros((), dt)
+        ghosts = _ghosts(model, params, X0, u, state.nbrs, pairs, sigma, t0)
+        acc, _ = _forces(model, params, state, pairs, v, sigma, t0, ghosts)
         state = state.replace(acc=acc)
     return state

@@ -5,6 +5,8 @@
 * `acceleration`: momentum with Monaghan artificial viscosity and Monaghan/Gray artificial
   stress (paper eqs. 13-16), on the damage-weakened stress.
 * `xsph_correction`: XSPH with the sign that smooths (DESIGN; the paper's eq. 17 flips it).
+* `ghost_acceleration`: the platen force of the mirror images (`contact.Ghosts`); the other
+  rates take the same `ghosts` to complete the kernel of particles near a platen.
 
 Shapes: N particles, K neighbour slots. Units SI. Stress (N, 4) = (xx, yy, xy, zz), tension +.
 """
@@ -17,6 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from rocksph_jax import kernels
+from rocksph_jax.contact import Ghosts, mirror_vector
 from rocksph_jax.neighbours import NeighbourList
 from rocksph_jax.state import XX, XY, YY, Model, Params
 
@@ -28,6 +31,7 @@ __all__ = [
     "acceleration",
     "xsph_correction",
     "artificial_stress_tensor",
+    "ghost_acceleration",
 ]
 
 AV_ETA2 = 0.01  # eta^2 / h^2 in the viscosity denominator
@@ -68,7 +72,12 @@ def pair_geometry(model: Model, X0: jax.Array, u: jax.Array, nbrs: NeighbourList
 
 @jax.named_call
 def velocity_gradient(
-    pairs: Pairs, v: jax.Array, mass: jax.Array, rho: jax.Array, corrected: bool = True
+    pairs: Pairs,
+    v: jax.Array,
+    mass: jax.Array,
+    rho: jax.Array,
+    corrected: bool = True,
+    ghosts: Ghosts | None = None,
 ) -> jax.Array:
     """grad_v[i, a, b] = dv_a/dx_b (N, 2, 2), 1/s.
 
@@ -77,13 +86,22 @@ def velocity_gradient(
     B_i = sum_j (m_j / rho_j) (x_j - x_i) (x) grad_i W_ij, so a linear velocity field has the exact
     gradient also at free surfaces and flaw faces, where plain SPH's kernel deficiency would
     soften the boundary layer. The momentum equation is untouched, so momentum stays conserved.
+    With `ghosts` the mirror images across the platens join both sums (their velocities mirrored
+    about the platen velocity), so the platen motion enters the strain rate of its contact rows.
     """
-    vol_j = (mass / rho)[pairs.idx]  # (N, K)
+    vol = mass / rho
+    vol_j = vol[pairs.idx]  # (N, K)
     dv = v[pairs.idx] - v[:, None, :]  # (N, K, 2)
     grad = jnp.einsum("nk,nka,nkb->nab", vol_j, dv, pairs.gw)
+    if ghosts is not None:
+        vol_g = vol[ghosts.idx]
+        dvg = mirror_vector(v[ghosts.idx], ghosts.wall_vy) - v[:, None, :]
+        grad = grad + jnp.einsum("nk,nka,nkb->nab", vol_g, dvg, ghosts.gw)
     if not corrected:
         return grad
     B = jnp.einsum("nk,nka,nkb->nab", vol_j, -pairs.rij, pairs.gw)
+    if ghosts is not None:
+        B = B + jnp.einsum("nk,nka,nkb->nab", vol_g, -ghosts.rij, ghosts.gw)
     det = B[:, 0, 0] * B[:, 1, 1] - B[:, 0, 1] * B[:, 1, 0]
     ok = jnp.abs(det) > 0.05  # isolated or nearly collinear neighbourhoods: plain SPH
     inv_det = 1.0 / jnp.where(ok, det, 1.0)
@@ -99,10 +117,17 @@ def velocity_gradient(
 
 
 @jax.named_call
-def density_rate(pairs: Pairs, v: jax.Array, mass: jax.Array) -> jax.Array:
-    """Continuity: drho_i/dt = sum_j m_j (v_i - v_j) . grad_i W_ij; (N,) kg/m^3/s."""
+def density_rate(
+    pairs: Pairs, v: jax.Array, mass: jax.Array, ghosts: Ghosts | None = None
+) -> jax.Array:
+    """Continuity: drho_i/dt = sum_j m_j (v_i - v_j) . grad_i W_ij; (N,) kg/m^3/s (plus the
+    mirror images with `ghosts`)."""
     dv = v[:, None, :] - v[pairs.idx]
-    return jnp.sum(mass[pairs.idx] * jnp.sum(dv * pairs.gw, axis=-1), axis=1)
+    rate = jnp.sum(mass[pairs.idx] * jnp.sum(dv * pairs.gw, axis=-1), axis=1)
+    if ghosts is not None:
+        dvg = v[:, None, :] - mirror_vector(v[ghosts.idx], ghosts.wall_vy)
+        rate = rate + jnp.sum(mass[ghosts.idx] * jnp.sum(dvg * ghosts.gw, axis=-1), axis=1)
+    return rate
 
 
 def _principal_map(a, b, d, f, fprime):
@@ -148,6 +173,32 @@ def _contract(s3: jax.Array, gw: jax.Array) -> jax.Array:
     return jnp.stack([fx, fy], axis=-1)
 
 
+def _pair_force(model, params, S, Ri, Rj, w, gw, vij, rij, r, rho_i, rho_j):
+    """Per-pair momentum term (N, M, 2) without the m_j factor: stress S (N, M, 3) =
+    sigma_i/rho_i^2 + sigma_j/rho_j^2, artificial stress Ri (N, 3) and Rj (N, M, 3) (or None),
+    and Monaghan viscosity on approaching pairs."""
+    if Ri is not None:
+        w_dx = kernels.w(jnp.asarray(model.dx_m, rho_i.dtype), model.h_m)
+        f = (w / w_dx) ** ART_STRESS_EXPONENT
+        S = S + f[..., None] * (Ri[:, None, :] + Rj)
+    force = _contract(S, gw)
+    h = model.h_m
+    vr = jnp.sum(vij * rij, axis=-1)
+    phi = h * jnp.minimum(vr, 0.0) / (r * r + AV_ETA2 * h * h)
+    rho_bar = 0.5 * (rho_i[:, None] + rho_j)
+    c = params.p_wave_speed_m_s
+    pi_ij = (-params.av_alpha * c * phi + params.av_beta * phi * phi) / rho_bar
+    return force - pi_ij[..., None] * gw
+
+
+def _stress_terms(model: Model, params: Params, rho: jax.Array, sigma_eff: jax.Array):
+    s_over = sigma_eff[:, :3] / (rho * rho)[:, None]
+    R = None
+    if model.artificial_stress:
+        R = artificial_stress_tensor(sigma_eff, rho, params.artificial_stress_eps)
+    return s_over, R
+
+
 @jax.named_call
 def acceleration(
     model: Model,
@@ -160,37 +211,59 @@ def acceleration(
 ) -> jax.Array:
     """Internal acceleration (N, 2), m/s^2 (eq. 15), without contact forces."""
     idx = pairs.idx
-    s_plane = sigma_eff[:, :3]
-    s_over = s_plane / (rho * rho)[:, None]
+    s_over, R = _stress_terms(model, params, rho, sigma_eff)
     S = _pair_stress(s_over, idx)  # (N, K, 3)
-
-    if model.artificial_stress:
-        R = artificial_stress_tensor(sigma_eff, rho, params.artificial_stress_eps)
-        w_dx = kernels.w(jnp.asarray(model.dx_m, rho.dtype), model.h_m)
-        f = (pairs.w / w_dx) ** ART_STRESS_EXPONENT
-        S = S + f[..., None] * (R[:, None, :] + R[idx])
-
-    force = _contract(S, pairs.gw)  # (N, K, 2)
-
-    # Monaghan artificial viscosity: only approaching pairs
-    h = model.h_m
+    Rj = None if R is None else R[idx]
     vij = v[:, None, :] - v[idx]
-    vr = jnp.sum(vij * pairs.rij, axis=-1)
-    phi = h * jnp.minimum(vr, 0.0) / (pairs.r * pairs.r + AV_ETA2 * h * h)
-    rho_bar = 0.5 * (rho[:, None] + rho[idx])
-    c = params.p_wave_speed_m_s
-    pi_ij = (-params.av_alpha * c * phi + params.av_beta * phi * phi) / rho_bar
-    force = force - pi_ij[..., None] * pairs.gw
+    force = _pair_force(
+        model, params, S, R, Rj, pairs.w, pairs.gw, vij, pairs.rij, pairs.r, rho, rho[idx]
+    )
+    return jnp.sum(mass[idx][..., None] * force, axis=1)
 
+
+@jax.named_call
+def ghost_acceleration(
+    model: Model,
+    params: Params,
+    ghosts: Ghosts,
+    v: jax.Array,
+    rho: jax.Array,
+    mass: jax.Array,
+    sigma_eff: jax.Array,
+) -> jax.Array:
+    """Acceleration (N, 2), m/s^2, of each particle from the mirror images of its neighbours and
+    of itself across its platen: the same pair terms as `acceleration`, with mirrored stress
+    (xy sign flipped) and velocity. Times the mass it is the platen force on the particle."""
+    idx = ghosts.idx
+    s_over, R = _stress_terms(model, params, rho, sigma_eff)
+    flip = jnp.asarray([1.0, 1.0, -1.0], rho.dtype)  # (xx, yy, xy): xy flips in the mirror
+    S = s_over[:, None, :] + s_over[idx] * flip
+    Rj = None if R is None else R[idx] * flip
+    vij = v[:, None, :] - mirror_vector(v[idx], ghosts.wall_vy)
+    force = _pair_force(
+        model, params, S, R, Rj, ghosts.w, ghosts.gw, vij, ghosts.rij, ghosts.r, rho, rho[idx]
+    )
     return jnp.sum(mass[idx][..., None] * force, axis=1)
 
 
 @jax.named_call
 def xsph_correction(
-    pairs: Pairs, v: jax.Array, rho: jax.Array, mass: jax.Array, eps: jax.Array
+    pairs: Pairs,
+    v: jax.Array,
+    rho: jax.Array,
+    mass: jax.Array,
+    eps: jax.Array,
+    ghosts: Ghosts | None = None,
 ) -> jax.Array:
-    """XSPH velocity correction (N, 2): -eps sum_j (m_j / rho_ij) (v_i - v_j) W_ij."""
+    """XSPH velocity correction (N, 2): -eps sum_j (m_j / rho_ij) (v_i - v_j) W_ij (plus the
+    mirror images with `ghosts`)."""
     idx = pairs.idx
     rho_bar = 0.5 * (rho[:, None] + rho[idx])
     vij = v[:, None, :] - v[idx]
-    return -eps * jnp.sum((mass[idx] / rho_bar * pairs.w)[..., None] * vij, axis=1)
+    dv = jnp.sum((mass[idx] / rho_bar * pairs.w)[..., None] * vij, axis=1)
+    if ghosts is not None:
+        gi = ghosts.idx
+        rho_g = 0.5 * (rho[:, None] + rho[gi])
+        vig = v[:, None, :] - mirror_vector(v[gi], ghosts.wall_vy)
+        dv = dv + jnp.sum((mass[gi] / rho_g * ghosts.w)[..., None] * vig, axis=1)
+    return -eps * dv

@@ -38,6 +38,11 @@ def _check(cond: bool, field: str, allowed: str, value: object) -> None:
 class Model:
     """Static configuration (hashable; part of the jit cache key).
 
+    `platen_boundary`: "ghost" (default) completes the kernel of particles near a platen with
+    their mirror images across the platen plane while in compressive contact (docs/platens.md),
+    with the penalty as a backstop; "penalty" is the plain penalty contact of eq. 28, whose
+    one-sided kernel overloads the platen rows by ~25 %.
+
     Geometry in metres. `sharpness=None` selects the hard switches of the paper; a positive float
     selects smooth twins (softplus / sigmoid / tanh) whose width is `1/sharpness` in the natural
     scale of each switch, for differentiable runs. Larger is closer to hard.
@@ -54,6 +59,7 @@ class Model:
     xsph: bool = True
     platens: bool = True
     gradient_correction: bool = True
+    platen_boundary: Literal["ghost", "penalty"] = "ghost"
     tension: Literal["paper", "cap"] = "paper"
     sharpness: float | None = None
     dtype: Literal["float32", "float64"] = "float32"
@@ -75,6 +81,12 @@ class Model:
             self.dx_m,
         )
         _check(1.0 <= self.h_over_dx <= 2.0, "numerics.h_over_dx", "[1.0, 2.0]", self.h_over_dx)
+        _check(
+            self.platen_boundary in ("ghost", "penalty"),
+            "model.platen_boundary",
+            "'ghost' or 'penalty'",
+            self.platen_boundary,
+        )
         _check(self.tension in ("paper", "cap"), "model.tension", "'paper' or 'cap'", self.tension)
         _check(
             self.sharpness is None or self.sharpness > 0,
