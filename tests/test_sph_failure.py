@@ -48,14 +48,20 @@ def test_tensile_damage_starts_at_the_tips_before_the_peak(flaw45):
     assert np.all(d_tip < 4 * s.model.dx_m)
 
 
+def _axis_angle_deg(points):
+    """Angle from the horizontal of the principal axis of a point cloud (0-90 deg)."""
+    w, v = np.linalg.eigh(np.cov((points - points.mean(0)).T))
+    return float(np.degrees(np.arctan2(abs(v[1, -1]), abs(v[0, -1]))))
+
+
 def test_wing_cracks_turn_towards_the_loading_direction(flaw45):
+    """Tensile cracks grow from both tips and are steeper than the 45 deg flaw: the principal
+    axis of the tensile-failed particles within 20 mm of each tip points near the vertical."""
     s, out, curve = flaw45
     last = out.snapshots[-1]
     pos = last["positions"][last["fail_mode"] == 1]
-    upper_tip = CENTRE_M + TIP_OFFSET_M
-    above = pos[pos[:, 1] > upper_tip[1] + 0.005]
-    below = pos[pos[:, 1] < CENTRE_M[1] - TIP_OFFSET_M[1] - 0.005]
-    assert len(above) > 5 and len(below) > 5  # cracks grew beyond both tips
-    for part in (above, below):  # and they run closer to vertical than the 45 deg flaw
-        dx_spread, dy_spread = np.ptp(part[:, 0]), np.ptp(part[:, 1])
-        assert dy_spread > dx_spread
+    for tip in (CENTRE_M + TIP_OFFSET_M, CENTRE_M - TIP_OFFSET_M):
+        near = pos[np.linalg.norm(pos - tip, axis=1) < 0.02]
+        assert len(near) > 10
+        assert np.ptp(near[:, 1]) > 0.01  # grown well beyond the tip
+        assert _axis_angle_deg(near) > 60.0
