@@ -26,11 +26,16 @@ and some particle of the neighbourhood within d0 + `GHOST_CONTACT_GAP` dx of the
 the momentum exchange with its ghosts (`physics.ghost_acceleration`); the reactions are their
 sums, and their compressive normal part carries the friction. The penalty stays as a backstop
 at d0 `GHOST_BACKSTOP` (the loaded contact row sits at d0 (1 - eps_yy), where it is idle).
+
+The ghost rows are those of a band of at most M = `ghost_band_capacity` particles within 2h of
+a plane, re-selected every step (`Model.ghost_band`); the band's sums are gathered back to the N
+particles (`Ghosts.to_particles`), and its overflow sets `nbrs.overflow` (integrate.step).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
@@ -39,7 +44,14 @@ from rocksph_jax import kernels, smooth
 from rocksph_jax.loading import platen_displacement, platen_velocity
 from rocksph_jax.state import YY, Model, Params
 
-__all__ = ["PlatenForces", "platen_forces", "Ghosts", "ghost_pairs", "mirror_vector"]
+__all__ = [
+    "PlatenForces",
+    "platen_forces",
+    "Ghosts",
+    "ghost_pairs",
+    "ghost_band_capacity",
+    "mirror_vector",
+]
 
 # A neighbourhood is in contact while its particle nearest the plane is within the stand-off
 # plus this fraction of dx (the contact row sits at the stand-off d0 = dx / 2).
@@ -127,13 +139,18 @@ def platen_forces(
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Ghosts:
-    """Mirror images of each particle's neighbours (K slots, the table's idx) and of itself
+    """Mirror images of each ghost row's neighbours (K slots, the table's idx) and of itself
     (slot K) across the plane of its nearer platen.
 
-    idx (N, K+1); rij (N, K+1, 2) = x_i - x_ghost (m); r (N, K+1) safe norm; w (N, K+1) and
-    gw (N, K+1, 2) kernel and grad_i W already multiplied by the pair's contact gate (0 on
-    padded, out-of-contact and out-of-range slots); wall_vy (N,) the y velocity of i's platen
-    (m/s); top (N,) bool, i's platen is the top one; gate (N,) i's contact gate in [0, 1].
+    The table has one row per particle of `rows` (M,): the band of particles near the platens
+    (`ghost_band`), or, with rows = None, every particle (M = N, the reference path).
+    idx (M, K+1); rij (M, K+1, 2) = x_i - x_ghost (m); r (M, K+1) safe norm; w (M, K+1) and
+    gw (M, K+1, 2) kernel and grad_i W already multiplied by the pair's contact gate (0 on
+    padded, out-of-contact and out-of-range slots); wall_vy (M,) the y velocity of i's platen
+    (m/s); top (M,) bool, i's platen is the top one; gate (M,) i's contact gate in [0, 1].
+    back (N,) int: each particle's row in the table, M (a zero row, see `to_particles`) for the
+    particles outside the band; overflow () bool: the band had more than M particles (None
+    without a band).
     """
 
     idx: jax.Array
@@ -144,6 +161,59 @@ class Ghosts:
     wall_vy: jax.Array
     top: jax.Array
     gate: jax.Array
+    rows: jax.Array | None = None
+    back: jax.Array | None = None
+    overflow: jax.Array | None = None
+
+    def at_rows(self, a: jax.Array) -> jax.Array:
+        """The per-particle array a (N, ...) at the ghost rows (M, ...)."""
+        return a if self.rows is None else a[self.rows]
+
+    def to_particles(self, a: jax.Array) -> jax.Array:
+        """Per-row results a (M, ...) back to the particles (N, ...), zero outside the band
+        (gather-only: a zero row is appended and `back` points there)."""
+        if self.back is None:
+            return a
+        ext = jnp.concatenate([a, jnp.zeros((1,) + a.shape[1:], a.dtype)], axis=0)
+        return ext[self.back]
+
+
+# A particle whose centre is farther than 2h + this fraction of dx from both planes has no
+# ghost pair within the kernel support (float margin; the band is re-selected every step).
+GHOST_BAND_MARGIN = 0.1
+
+
+def ghost_band_capacity(model: Model) -> int:
+    """Number M of ghost rows (capped at N where used): `Model.ghost_capacity`, or from the
+    geometry: 2 platens x 1.25 x the lattice columns x (the lattice rows within 2h + margin,
+    plus one), rounded up to a multiple of 8. At dx 1 mm on 50 x 100 mm: 504 of 5000 particles
+    (the lattice has 300 within 2h)."""
+    if model.ghost_capacity is not None:
+        return int(model.ghost_capacity)
+    cols = math.ceil(model.width_m / model.dx_m - 1e-9)
+    rows = math.ceil((2.0 * model.h_m) / model.dx_m + GHOST_BAND_MARGIN) + 1
+    m = 2 * math.ceil(1.25 * cols) * rows
+    return 8 * math.ceil(m / 8)
+
+
+def _band(model: Model, g_bot: jax.Array, g_top: jax.Array, capacity: int):
+    """Rows (M,) and back map (N,) of the particles that can have a ghost pair: centre within
+    2h + margin of its nearer plane, lowered by the deepest penetration of any particle into a
+    plane (a pair needs g_i + g_j < 2h and, with hard gates, g_j > 0; the smooth gates admit
+    g_j < 0). Gather-only compaction: cumsum and a binary search (`searchsorted`).
+    Returns (rows, back, overflow)."""
+    n = g_bot.shape[0]
+    m = min(capacity, n)
+    floor = jnp.zeros((), g_bot.dtype)
+    if model.sharpness is not None:
+        floor = jnp.minimum(jnp.minimum(jnp.min(g_bot), jnp.min(g_top)), floor)
+    reach = 2.0 * model.h_m + GHOST_BAND_MARGIN * model.dx_m
+    near = jnp.minimum(g_bot, g_top) < reach - floor
+    pos = jnp.cumsum(near, dtype=jnp.int32)  # 1-based rank of each band particle
+    back = jnp.where(near & (pos <= m), pos - 1, m)
+    rows = jnp.searchsorted(pos, jnp.arange(1, m + 1, dtype=jnp.int32), side="left")
+    rows = jnp.minimum(rows, n - 1).astype(jnp.int32)  # unused rows: a real particle, ignored
+    return rows, back.astype(jnp.int32), pos[-1] > m
 
 
 def _compressive(x: jax.Array, sharpness: float | None) -> jax.Array:
@@ -181,18 +251,33 @@ def ghost_pairs(
     rij: jax.Array,
     sigma: jax.Array,
     time_s: jax.Array,
+    band: bool = False,
 ) -> Ghosts:
     """Ghost geometry and contact gates for the step (see the module docstring).
 
     idx, mask (N, K) the neighbour table, rij (N, K, 2) the real pair vectors, sigma (N, 4) the
     stress at the start of the step (decides compressive contact), time_s the current time.
+    With `band`, only the M = `ghost_band_capacity` particles nearest the platens get a ghost
+    row (selected here, every step, from the current gaps; `Ghosts.overflow` when more are
+    near); the others have no ghost pair within 2h, so the result is that of band = False
+    (one row per particle) to round-off.
     """
     n = X0.shape[0]
     h, dx = model.h_m, model.dx_m
     dtype = X0.dtype
     g_bot, g_top = _gaps(model, params, X0, u, time_s)
-    top = g_top < g_bot
-    g_i = jnp.where(top, g_top, g_bot)
+    rows = back = overflow = None
+    if band:
+        rows, back, overflow = _band(model, g_bot, g_top, ghost_band_capacity(model))
+        idx, mask, rij, sigma = idx[rows], mask[rows], rij[rows], sigma[rows]
+        self_idx = rows
+        gb_i, gt_i = g_bot[rows], g_top[rows]
+    else:
+        self_idx = jnp.arange(n, dtype=idx.dtype)
+        gb_i, gt_i = g_bot, g_top
+    m = idx.shape[0]
+    top = gt_i < gb_i
+    g_i = jnp.where(top, gt_i, gb_i)
     g_j = jnp.where(top[:, None], g_top[idx], g_bot[idx])  # j's gap to i's platen
     side = jnp.where(top, -1.0, 1.0).astype(dtype)  # sign of (x_i - x_ghost)_y
 
@@ -207,11 +292,18 @@ def ghost_pairs(
         * smooth.step(reach, sharp)
     )
 
-    idx_g = jnp.concatenate([idx, jnp.arange(n, dtype=idx.dtype)[:, None]], axis=1)
-    gate_j = jnp.concatenate([jnp.where(mask, gate[idx], 0.0), gate[:, None]], axis=1)
-    pair_gate = gate[:, None] * gate_j  # (N, K+1)
+    if band:
+        # a neighbour j outside the band is beyond 2h of the plane: its pairs are out of range
+        # whatever its gate, so gate 0 (the zero row) gives the same weights
+        gate_all = jnp.concatenate([gate, jnp.zeros((1,), gate.dtype)])
+        gate_nb = gate_all[back[idx]]
+    else:
+        gate_nb = gate[idx]
+    idx_g = jnp.concatenate([idx, self_idx[:, None].astype(idx.dtype)], axis=1)
+    gate_j = jnp.concatenate([jnp.where(mask, gate_nb, 0.0), gate[:, None]], axis=1)
+    pair_gate = gate[:, None] * gate_j  # (M, K+1)
     gsum = jnp.concatenate([g_i[:, None] + g_j, 2.0 * g_i[:, None]], axis=1)
-    rx = jnp.concatenate([rij[..., 0], jnp.zeros((n, 1), dtype)], axis=1)
+    rx = jnp.concatenate([rij[..., 0], jnp.zeros((m, 1), dtype)], axis=1)
     rg = jnp.stack([rx, side[:, None] * gsum], axis=-1)
     r2 = rx * rx + gsum * gsum
     ok = (pair_gate > 0) & (gsum > 0) & (r2 < 4.0 * h * h)
@@ -221,4 +313,4 @@ def ghost_pairs(
     gw = jnp.where(ok[..., None], pair_gate[..., None] * kernels.grad_w(rg, r, h), 0.0)
     speed = platen_velocity(time_s, params.platen_speed_m_s, params.ramp_time_s)
     wall_vy = jnp.where(top, -speed, jnp.zeros_like(speed)).astype(dtype)
-    return Ghosts(idx_g, rg, r, w, gw, wall_vy, top, gate)
+    return Ghosts(idx_g, rg, r, w, gw, wall_vy, top, gate, rows, back, overflow)

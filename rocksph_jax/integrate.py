@@ -6,11 +6,13 @@ Kick-drift-kick leapfrog with dt = CFL h / (c_l + max |v|) fixed per run (Params
     u_{n+1} = u_n + dt (v_half + XSPH correction)          (neighbour rebuild if needed)
     rates at x_{n+1} from v_half -> rho, stress, damage, plastic strain at n+1
     a_{n+1} = internal (eq. 15) + platen contact / m
+    v_{n+1} = v_half + dt/2 a_{n+1}
 
 With `Model.platen_boundary = "ghost"` the mirror images across the platens (contact.Ghosts,
 gated by the contact state at the start of the step) join the velocity gradient, continuity,
 XSPH and the momentum equation; their momentum exchange is the platen force (docs/platens.md).
-    v_{n+1} = v_half + dt/2 a_{n+1}
+The ghost pass runs over a band of particles near the platens, re-selected every step
+(`Model.ghost_band`); its overflow is folded into `nbrs.overflow`.
 
 The XSPH correction used in the drift is the one computed in the previous step's force pass
 (one pair pass per step instead of two; it lags by one step, which a smoothing term tolerates).
@@ -84,8 +86,16 @@ def _ghosts(model: Model, params: Params, X0, u, nbrs, pairs, sigma, time_s):
     if not _uses_ghosts(model):
         return None
     return contact.ghost_pairs(
-        model, params, X0, u, nbrs.idx, nbrs.mask, pairs.rij, sigma, time_s
+        model, params, X0, u, nbrs.idx, nbrs.mask, pairs.rij, sigma, time_s, model.ghost_band
     )
+
+
+def _flag_ghost_overflow(nbrs: neighbours.NeighbourList, ghosts) -> neighbours.NeighbourList:
+    """Fold the ghost band's overflow (more particles near the platens than its capacity) into
+    the sticky neighbour overflow, so the run is flagged like a neighbour overflow."""
+    if ghosts is None or ghosts.overflow is None:
+        return nbrs
+    return dataclasses.replace(nbrs, overflow=nbrs.overflow | ghosts.overflow)
 
 
 def _forces(model: Model, params: Params, state: State, pairs, v, sigma_eff, time_s, ghosts=None):
@@ -98,7 +108,7 @@ def _forces(model: Model, params: Params, state: State, pairs, v, sigma_eff, tim
     ghost_force = ghost_top = None
     if ghosts is not None:
         acc_g = physics.ghost_acceleration(model, params, ghosts, v, state.rho, mass, sigma_eff)
-        ghost_force, ghost_top = mass[:, None] * acc_g, ghosts.top
+        ghost_force, ghost_top = mass[:, None] * acc_g, ghosts.to_particles(ghosts.top)
     pf = contact.platen_forces(
         model, params, state.positions, v, mass, time_s, ghost_force, ghost_top
     )
@@ -118,6 +128,7 @@ def step(model: Model, params: Params, state: State):
 
     pairs = physics.pair_geometry(model, state.X0, u, nbrs)
     ghosts = _ghosts(model, params, state.X0, u, nbrs, pairs, state.sigma, time_s)
+    state = state.replace(nbrs=_flag_ghost_overflow(nbrs, ghosts))
     grad_v = physics.velocity_gradient(
         pairs, v_half, state.mass_kg_m, state.rho, model.gradient_correction, ghosts
     )
@@ -223,6 +234,7 @@ def initial_state(model: Model, params: Params, X0, edge_weight, v0=None, sigma0
         pairs = physics.pair_geometry(model, X0, u, state.nbrs)
         t0 = jnp.zeros((), dt)
         ghosts = _ghosts(model, params, X0, u, state.nbrs, pairs, sigma, t0)
+        state = state.replace(nbrs=_flag_ghost_overflow(state.nbrs, ghosts))
         acc, _ = _forces(model, params, state, pairs, v, sigma, t0, ghosts)
         state = state.replace(acc=acc)
     return state

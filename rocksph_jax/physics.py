@@ -6,7 +6,9 @@
   stress (paper eqs. 13-16), on the damage-weakened stress.
 * `xsph_correction`: XSPH with the sign that smooths (DESIGN; the paper's eq. 17 flips it).
 * `ghost_acceleration`: the platen force of the mirror images (`contact.Ghosts`); the other
-  rates take the same `ghosts` to complete the kernel of particles near a platen.
+  rates take the same `ghosts` to complete the kernel of particles near a platen. The ghost
+  table has one row per particle of a band near the platens (M rows, `Ghosts.rows`); its sums
+  are gathered back to the N particles (`Ghosts.to_particles`, zero outside the band).
 
 Shapes: N particles, K neighbour slots. Units SI. Stress (N, 4) = (xx, yy, xy, zz), tension +.
 """
@@ -95,13 +97,15 @@ def velocity_gradient(
     grad = jnp.einsum("nk,nka,nkb->nab", vol_j, dv, pairs.gw)
     if ghosts is not None:
         vol_g = vol[ghosts.idx]
-        dvg = mirror_vector(v[ghosts.idx], ghosts.wall_vy) - v[:, None, :]
-        grad = grad + jnp.einsum("nk,nka,nkb->nab", vol_g, dvg, ghosts.gw)
+        dvg = mirror_vector(v[ghosts.idx], ghosts.wall_vy) - ghosts.at_rows(v)[:, None, :]
+        grad_g = jnp.einsum("nk,nka,nkb->nab", vol_g, dvg, ghosts.gw)
+        grad = grad + ghosts.to_particles(grad_g)
     if not corrected:
         return grad
     B = jnp.einsum("nk,nka,nkb->nab", vol_j, -pairs.rij, pairs.gw)
     if ghosts is not None:
-        B = B + jnp.einsum("nk,nka,nkb->nab", vol_g, -ghosts.rij, ghosts.gw)
+        B_g = jnp.einsum("nk,nka,nkb->nab", vol_g, -ghosts.rij, ghosts.gw)
+        B = B + ghosts.to_particles(B_g)
     det = B[:, 0, 0] * B[:, 1, 1] - B[:, 0, 1] * B[:, 1, 0]
     ok = jnp.abs(det) > 0.05  # isolated or nearly collinear neighbourhoods: plain SPH
     inv_det = 1.0 / jnp.where(ok, det, 1.0)
@@ -125,8 +129,9 @@ def density_rate(
     dv = v[:, None, :] - v[pairs.idx]
     rate = jnp.sum(mass[pairs.idx] * jnp.sum(dv * pairs.gw, axis=-1), axis=1)
     if ghosts is not None:
-        dvg = v[:, None, :] - mirror_vector(v[ghosts.idx], ghosts.wall_vy)
-        rate = rate + jnp.sum(mass[ghosts.idx] * jnp.sum(dvg * ghosts.gw, axis=-1), axis=1)
+        dvg = ghosts.at_rows(v)[:, None, :] - mirror_vector(v[ghosts.idx], ghosts.wall_vy)
+        rate_g = jnp.sum(mass[ghosts.idx] * jnp.sum(dvg * ghosts.gw, axis=-1), axis=1)
+        rate = rate + ghosts.to_particles(rate_g)
     return rate
 
 
@@ -233,17 +238,17 @@ def ghost_acceleration(
 ) -> jax.Array:
     """Acceleration (N, 2), m/s^2, of each particle from the mirror images of its neighbours and
     of itself across its platen: the same pair terms as `acceleration`, with mirrored stress
-    (xy sign flipped) and velocity. Times the mass it is the platen force on the particle."""
-    idx = ghosts.idx
+    (xy sign flipped) and velocity. Times the mass it is the platen force on the particle.
+    Computed on the ghost rows only (the band near the platens), zero elsewhere."""
+    idx, rows = ghosts.idx, ghosts.at_rows
     s_over, R = _stress_terms(model, params, rho, sigma_eff)
     flip = jnp.asarray([1.0, 1.0, -1.0], rho.dtype)  # (xx, yy, xy): xy flips in the mirror
-    S = s_over[:, None, :] + s_over[idx] * flip
-    Rj = None if R is None else R[idx] * flip
-    vij = v[:, None, :] - mirror_vector(v[idx], ghosts.wall_vy)
-    force = _pair_force(
-        model, params, S, R, Rj, ghosts.w, ghosts.gw, vij, ghosts.rij, ghosts.r, rho, rho[idx]
-    )
-    return jnp.sum(mass[idx][..., None] * force, axis=1)
+    S = rows(s_over)[:, None, :] + s_over[idx] * flip
+    Ri, Rj = (None, None) if R is None else (rows(R), R[idx] * flip)
+    vij = rows(v)[:, None, :] - mirror_vector(v[idx], ghosts.wall_vy)
+    g = ghosts
+    force = _pair_force(model, params, S, Ri, Rj, g.w, g.gw, vij, g.rij, g.r, rows(rho), rho[idx])
+    return ghosts.to_particles(jnp.sum(mass[idx][..., None] * force, axis=1))
 
 
 @jax.named_call
@@ -263,7 +268,8 @@ def xsph_correction(
     dv = jnp.sum((mass[idx] / rho_bar * pairs.w)[..., None] * vij, axis=1)
     if ghosts is not None:
         gi = ghosts.idx
-        rho_g = 0.5 * (rho[:, None] + rho[gi])
-        vig = v[:, None, :] - mirror_vector(v[gi], ghosts.wall_vy)
-        dv = dv + jnp.sum((mass[gi] / rho_g * ghosts.w)[..., None] * vig, axis=1)
+        rho_g = 0.5 * (ghosts.at_rows(rho)[:, None] + rho[gi])
+        vig = ghosts.at_rows(v)[:, None, :] - mirror_vector(v[gi], ghosts.wall_vy)
+        dv_g = jnp.sum((mass[gi] / rho_g * ghosts.w)[..., None] * vig, axis=1)
+        dv = dv + ghosts.to_particles(dv_g)
     return -eps * dv

@@ -41,7 +41,11 @@ class Model:
     `platen_boundary`: "ghost" (default) completes the kernel of particles near a platen with
     their mirror images across the platen plane while in compressive contact (docs/platens.md),
     with the penalty as a backstop; "penalty" is the plain penalty contact of eq. 28, whose
-    one-sided kernel overloads the platen rows by ~25 %.
+    one-sided kernel overloads the platen rows by ~25 %. `ghost_band` (default) computes the
+    ghosts for a band of `ghost_capacity` particles near the platens only, selected every step
+    (None: from the geometry, `contact.ghost_band_capacity`; more near particles set
+    `nbrs.overflow`); False runs the ghost pass over every particle (the reference; same
+    results to round-off, about twice the step cost).
 
     Geometry in metres. `sharpness=None` selects the hard switches of the paper; a positive float
     selects smooth twins (softplus / sigmoid / tanh) whose width is `1/sharpness` in the natural
@@ -60,6 +64,8 @@ class Model:
     platens: bool = True
     gradient_correction: bool = True
     platen_boundary: Literal["ghost", "penalty"] = "ghost"
+    ghost_band: bool = True
+    ghost_capacity: int | None = None
     tension: Literal["paper", "cap"] = "paper"
     sharpness: float | None = None
     dtype: Literal["float32", "float64"] = "float32"
@@ -86,6 +92,12 @@ class Model:
             "model.platen_boundary",
             "'ghost' or 'penalty'",
             self.platen_boundary,
+        )
+        _check(
+            self.ghost_capacity is None or self.ghost_capacity >= 1,
+            "model.ghost_capacity",
+            "None (from the geometry) or >= 1",
+            self.ghost_capacity,
         )
         _check(self.tension in ("paper", "cap"), "model.tension", "'paper' or 'cap'", self.tension)
         _check(
