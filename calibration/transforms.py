@@ -27,8 +27,9 @@ import numpy as np
 
 from rocksph_jax.state import Params
 
-__all__ = ["ParamSpec", "PARAMETERS", "spec", "specs", "to_latent", "from_latent", "apply",
-           "user_to_si", "si_to_user", "latent_slope", "params_value", "parse_assignments"]
+__all__ = ["ParamSpec", "PARAMETERS", "spec", "specs", "to_latent", "from_latent",
+           "from_latent_np", "SpecArrays", "spec_arrays", "apply", "user_to_si", "si_to_user",
+           "latent_slope", "params_value", "parse_assignments"]
 
 Kind = Literal["sigmoid", "softplus", "identity"]
 
@@ -128,18 +129,52 @@ def to_latent(spec_list: Sequence[ParamSpec], values: Sequence[float]) -> np.nda
     return np.asarray(z, np.float64)
 
 
-def from_latent(spec_list: Sequence[ParamSpec], z: jax.Array) -> jax.Array:
+_KIND_CODE = {"sigmoid": 0, "softplus": 1, "identity": 2}
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class SpecArrays:
+    """The numbers of a spec tuple as traced arrays (P,), so that fits with other bounds or
+    transforms on the same Params fields reuse one compiled function: kind code (0 sigmoid,
+    1 softplus, 2 identity), lo, hi, scale (user units), si_factor (user -> SI)."""
+
+    kind: jax.Array
+    lo: jax.Array
+    hi: jax.Array
+    scale: jax.Array
+    si_factor: jax.Array
+
+
+def spec_arrays(spec_list: Sequence[ParamSpec], dtype=None) -> SpecArrays:
+    """`SpecArrays` of a spec tuple (infinite bounds stored as 0: unused by their transform)."""
+    fin = lambda v: v if math.isfinite(v) else 0.0  # noqa: E731
+    col = lambda f: jnp.asarray([fin(f(s)) for s in spec_list], dtype)  # noqa: E731
+    return SpecArrays(kind=jnp.asarray([_KIND_CODE[s.kind] for s in spec_list], jnp.int32),
+                      lo=col(lambda s: s.lo), hi=col(lambda s: s.hi),
+                      scale=col(lambda s: s.scale), si_factor=col(lambda s: s.si_factor))
+
+
+def from_latent(spec_list: Sequence[ParamSpec] | SpecArrays, z: jax.Array) -> jax.Array:
     """Latent z (P,) -> user-unit values (P,); jnp, differentiable."""
+    sa = spec_list if isinstance(spec_list, SpecArrays) else spec_arrays(spec_list, z.dtype)
+    sig = sa.lo + (sa.hi - sa.lo) * jax.nn.sigmoid(z)
+    soft = sa.lo + sa.scale * jax.nn.softplus(z)
+    ident = sa.lo + sa.scale * z
+    return jnp.where(sa.kind == 0, sig, jnp.where(sa.kind == 1, soft, ident))
+
+
+def from_latent_np(spec_list: Sequence[ParamSpec], z: np.ndarray) -> np.ndarray:
+    """Host twin of `from_latent` in float64 numpy (exact digits whatever jax's precision)."""
     out = []
-    for i, s in enumerate(spec_list):
-        zi = z[i]
+    for s, zi in zip(spec_list, np.asarray(z, np.float64), strict=True):
         if s.kind == "sigmoid":
-            out.append(s.lo + (s.hi - s.lo) * jax.nn.sigmoid(zi))
+            out.append(s.lo + (s.hi - s.lo) / (1.0 + math.exp(-zi)))
         elif s.kind == "softplus":
-            out.append(s.lo + s.scale * jax.nn.softplus(zi))
+            out.append(s.lo + s.scale * float(np.logaddexp(0.0, zi)))
         else:
             out.append(s.lo + s.scale * zi)
-    return jnp.stack(out)
+    return np.asarray(out, np.float64)
 
 
 def latent_slope(spec_list: Sequence[ParamSpec], z: np.ndarray) -> np.ndarray:
@@ -166,12 +201,12 @@ def si_to_user(s: ParamSpec, x):
     return x / s.si_factor
 
 
-def apply(params: Params, spec_list: Sequence[ParamSpec], values_user: jax.Array) -> Params:
-    """`params` with the fit parameters set from user-unit values (P,) (traceable)."""
+def apply(params: Params, fields: Sequence[str], values_si: jax.Array) -> Params:
+    """`params` with the Params `fields` set to the SI values (P,) (traceable)."""
     changes = {}
-    for i, s in enumerate(spec_list):
-        leaf = getattr(params, s.field)
-        changes[s.field] = jnp.asarray(user_to_si(s, values_user[i]), leaf.dtype)
+    for i, f in enumerate(fields):
+        leaf = getattr(params, f)
+        changes[f] = jnp.asarray(values_si[i], leaf.dtype)
     return params.replace(**changes)
 
 
@@ -195,5 +230,6 @@ def parse_assignments(items: Sequence[str], allowed: Mapping[str, ParamSpec] = P
         try:
             out[name] = float(value)
         except ValueError:
-            raise ValueError(f"--start {text!r}: cannot read {value.strip()!r} as a number") from None
+            raise ValueError(f"--start {text!r}: cannot read {value.strip()!r} as a "
+                             "number") from None
     return out

@@ -22,11 +22,29 @@ compression positive (MPa). Examples:
   rocksph plot runs/f30/run.h5                 # redraw every figure"""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit status 2) instead of usage + error."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _enable_x64_if_needed(case: dict) -> None:
     if case["numerics"]["dtype"] == "float64":
         import jax
 
         jax.config.update("jax_enable_x64", True)
+
+
+def _save_every(args) -> float | None:
+    """--save-every (or $ROCKSPH_SAVE_EVERY_S), checked before anything is built or run."""
+    from rocksph_jax import pipeline
+
+    if args.save_every is not None and not args.save_every >= 0:
+        raise ValueError(f"--save-every = {args.save_every!r} is out of range: allowed [0, inf) "
+                         "seconds")
+    pipeline.save_interval(args.save_every)
+    return args.save_every
 
 
 def _cmd_case(args) -> int:
@@ -61,10 +79,21 @@ def _print_summary(res) -> None:
 def _cmd_run(args) -> int:
     from rocksph_jax import config, pipeline
 
+    if args.snapshots < 0:
+        raise ValueError(f"--snapshots = {args.snapshots} is out of range: allowed [0, inf) "
+                         "(0 keeps only the final state)")
+    save_every = _save_every(args)
     if args.restart:
+        if args.case or args.set:
+            raise ValueError("--restart continues the case stored in the run file: allowed "
+                             "without CASE.toml and --set (start a new run to change the case)")
+        _enable_x64_if_needed(pipeline.run_file_case(args.restart))
         res = pipeline.resume_run(
-            args.restart, args.out, progress=not args.quiet, snapshots=args.snapshots
+            args.restart, args.out, progress=not args.quiet, snapshots=args.snapshots,
+            save_every_s=save_every, figures=not args.no_figures,
         )
+        print(f"continued {args.restart} from step {res.n_steps_before} to step "
+              f"{res.n_steps_before + res.n_steps}")
     else:
         case = config.load_case(args.case, args.set or [])
         _enable_x64_if_needed(case)
@@ -75,7 +104,8 @@ def _cmd_run(args) -> int:
             f"{case['specimen']['dx_mm']} mm, {setup.n_steps} steps of {setup.dt_s:.3e} s to "
             f"axial strain {case['loading']['final_strain']}; outputs -> {out}/"
         )
-        res = pipeline.run_case(setup, out, progress=not args.quiet, snapshots=args.snapshots)
+        res = pipeline.run_case(setup, out, progress=not args.quiet, snapshots=args.snapshots,
+                                save_every_s=save_every, figures=not args.no_figures)
     _print_summary(res)
     return 0
 
@@ -83,10 +113,10 @@ def _cmd_run(args) -> int:
 def _cmd_plot(args) -> int:
     from rocksph_jax import io, plotting
 
-    run = io.read_run(args.run)
     exp = None
-    if args.curve:
+    if args.curve:  # the cheap check first
         exp = io.read_experimental_curve(args.curve, args.strain_unit)
+    run = io.read_run(args.run)
     out = args.out or str(Path(args.run).parent)
     for p in plotting.plot_run(run, out, experimental=exp):
         print(p)
@@ -102,7 +132,7 @@ def _cmd_export(args) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="rocksph",
         description="Differentiable SPH for uniaxial compression of flawed rock.",
         epilog=EPILOG,
@@ -130,6 +160,14 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--snapshots", type=int, default=12, help="particle snapshots to keep")
     r.add_argument("--restart", metavar="RUN.h5", help="continue the run stored in RUN.h5")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--no-figures", action="store_true", help="write the data files only")
+    r.add_argument(
+        "--save-every",
+        type=float,
+        metavar="SECONDS",
+        help="rewrite run.h5 at most this often during the run (default: env "
+        "ROCKSPH_SAVE_EVERY_S or 30; 0 = after every chunk)",
+    )
     r.set_defaults(func=_cmd_run)
 
     c = sub.add_parser("case", help="print the fully resolved case as TOML")
@@ -163,18 +201,27 @@ def main(argv: list[str] | None = None) -> int:
     from rocksph_jax.pipeline import Interrupted
     from rocksph_jax.runner import SimulationError
 
+    def one_line(err: BaseException) -> str:
+        return " ".join(str(err).split()) or type(err).__name__
+
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, IsADirectoryError) as err:
-        print(f"rocksph {args.command}: error: {err}", file=sys.stderr)
+    except (ValueError, OSError) as err:  # bad input; OSError: unreadable / unwritable paths
+        if isinstance(err, OSError) and err.filename is not None:
+            msg = f"{err.filename}: {err.strerror or one_line(err)}"
+        else:
+            msg = one_line(err)
+        print(f"rocksph {args.command}: error: {msg}", file=sys.stderr)
         return 2
     except SimulationError as err:
-        print(f"rocksph {args.command}: simulation stopped: {err}", file=sys.stderr)
+        print(f"rocksph {args.command}: simulation stopped ({err.kind}): {one_line(err)}; the "
+              "run file keeps the last good state", file=sys.stderr)
         return 3
     except (Interrupted, KeyboardInterrupt) as err:
+        run_file = getattr(err, "run_file", None) or "RUN.h5"
         print(
-            f"rocksph {args.command}: interrupted ({err}); the run file keeps what was done "
-            "(continue with --restart RUN.h5)",
+            f"rocksph {args.command}: interrupted ({one_line(err)}); continue with: rocksph "
+            f"run --restart {run_file}",
             file=sys.stderr,
         )
         return 130

@@ -44,11 +44,16 @@ __all__ = [
     "case_to_toml",
     "specimen_from_case",
     "auto_neighbour_capacity",
+    "time_step",
     "build",
+    "MAX_PARTICLES",
+    "MAX_PLATEN_STEP_OVER_DX",
 ]
 
 DEFAULT_CASE_PATH = Path(__file__).parent / "cases" / "default.toml"
 _MM, _MPA, _GPA = 1e-3, 1e6, 1e9
+MAX_PARTICLES = 5_000_000  # lattice particles a case may ask for (a unit slip in dx_mm)
+MAX_PLATEN_STEP_OVER_DX = 0.1  # platen travel per time step, in dx (a CFL bound on the load)
 
 
 # ---- reading and overriding -------------------------------------------------------------------
@@ -58,13 +63,24 @@ def load_case(path: str | Path | None, sets: Sequence[str] = ()) -> dict[str, An
     """Read a case file (None: the built-in default case), apply `sets` overrides in order, and
     return the resolved case: every section and key present, types normalised, ranges checked."""
     src = DEFAULT_CASE_PATH if path is None else Path(path)
+    if src.is_dir():
+        raise ValueError(f"case file {str(src)!r} is a directory: allowed a TOML case file "
+                         "(e.g. examples/single_flaw_45deg.toml)")
     try:
         with open(src, "rb") as f:
-            raw = tomllib.load(f)
+            data = f.read()
+    except FileNotFoundError:
+        raise ValueError(f"case file {str(src)!r} cannot be read: no such file") from None
+    except OSError as err:
+        raise ValueError(f"case file {str(src)!r} cannot be read: "
+                         f"{err.strerror or err}") from None
+    try:
+        raw = tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as err:
+        raise ValueError(f"case file {str(src)!r} is not a TOML text file (not UTF-8 at byte "
+                         f"{err.start}): allowed a UTF-8 TOML case file") from None
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"case file {str(src)!r} is not valid TOML: {err}") from None
-    except OSError as err:
-        raise ValueError(f"case file {str(src)!r} cannot be read: {err.strerror}") from None
     for text in sets:
         _apply_set(raw, text)
     return resolve_case(raw, name=None if path is None else src.stem)
@@ -144,8 +160,18 @@ def _check_value(field: str, value: Any, spec: Key) -> Any:
     if not spec.in_range(value):
         cfl = " (CFL violation: the time step would outrun the wave speed)" if (
             field == "numerics.cfl" and value > 0.5) else ""
-        raise ValueError(f"{field} = {value!r} is out of range{cfl}: allowed {spec.allowed()}")
+        raise ValueError(f"{field} = {value!r} is out of range{cfl}: allowed "
+                         f"{spec.allowed()}{_unit_hint(value, spec)}")
     return value
+
+
+def _unit_hint(value: Any, spec: Key) -> str:
+    """' (the unit is MPa: ...)' when a too-large value looks like one given in Pa."""
+    scale = {"MPa": 1e6, "GPa": 1e9}.get(spec.unit)
+    if scale is None or not isinstance(value, float) or spec.hi is None or not (
+            math.isfinite(value) and value > spec.hi):
+        return ""
+    return (f" (the unit is {spec.unit}: {value:g} Pa would be {value / scale:g} {spec.unit})")
 
 
 def _resolve_table(label: str, table: Any, keys: Mapping[str, Key],
@@ -217,6 +243,37 @@ def _cross_checks(case: Mapping[str, Any]) -> None:
     if n["chunk_steps"] % n["record_every"]:
         raise ValueError(f"numerics.chunk_steps = {n['chunk_steps']!r} is out of range: allowed a "
                          f"multiple of numerics.record_every = {n['record_every']!r}")
+    name = case["meta"]["name"]
+    if not name.strip() or name in (".", "..") or any(c in name for c in "/\\\0"):
+        raise ValueError(f"meta.name = {name!r} is out of range: allowed a non-empty name "
+                         "without '/', '\\' (it names the default output folder runs/<name>)")
+    s = case["specimen"]
+    n_lattice = (s["width_mm"] / s["dx_mm"]) * (s["height_mm"] / s["dx_mm"])
+    if n_lattice > MAX_PARTICLES:
+        dx_min = math.sqrt(s["width_mm"] * s["height_mm"] / MAX_PARTICLES)
+        raise ValueError(f"specimen.dx_mm = {s['dx_mm']!r} is out of range: it gives "
+                         f"{n_lattice:.3g} particles; allowed dx_mm >= {dx_min:.3g} (at most "
+                         f"{MAX_PARTICLES:,} particles; is dx in mm?)")
+    speed = case["loading"]["platen_speed_m_s"]
+    dt, c_l = time_step(case)
+    ratio = speed * dt / (s["dx_mm"] * _MM)
+    if ratio > MAX_PLATEN_STEP_OVER_DX:
+        v_max = MAX_PLATEN_STEP_OVER_DX * c_l / (n["cfl"] * n["h_over_dx"]
+                                                 - MAX_PLATEN_STEP_OVER_DX)
+        raise ValueError(f"loading.platen_speed_m_s = {speed!r} is out of range (CFL: the "
+                         f"platen moves {ratio:.3g} dx per time step): allowed (0, {v_max:.4g}] "
+                         f"m/s, at most {MAX_PLATEN_STEP_OVER_DX:g} dx per step with "
+                         f"numerics.cfl = {n['cfl']!r}")
+
+
+def time_step(case: Mapping[str, Any]) -> tuple[float, float]:
+    """(dt, c_l) of a resolved case: dt = cfl h / (c_l + platen speed) (s), h = h_over_dx dx,
+    c_l = sqrt((K + 4G/3) / rho) (m/s)."""
+    mat, num = case["material"], case["numerics"]
+    K, G = mat["bulk_modulus_GPa"] * _GPA, mat["shear_modulus_GPa"] * _GPA
+    c_l = math.sqrt((K + 4.0 * G / 3.0) / mat["density_kg_m3"])
+    dx = case["specimen"]["dx_mm"] * _MM
+    return num["cfl"] * num["h_over_dx"] * dx / (c_l + case["loading"]["platen_speed_m_s"]), c_l
 
 
 def case_to_toml(case: Mapping[str, Any]) -> str:
@@ -285,10 +342,9 @@ def build(case: Mapping[str, Any]) -> Setup:
     specimen = specimen_from_case(case)
     rho = mat["density_kg_m3"]
     K, G = mat["bulk_modulus_GPa"] * _GPA, mat["shear_modulus_GPa"] * _GPA
-    c_l = math.sqrt((K + 4.0 * G / 3.0) / rho)
     speed = load["platen_speed_m_s"]
     dx = specimen.dx_m
-    dt = num["cfl"] * num["h_over_dx"] * dx / (c_l + speed)
+    dt, c_l = time_step(case)
     ramp = load["ramp_transit_times"] * specimen.height_m / c_l
     t_end = time_to_displacement(load["final_strain"] * specimen.height_m, speed, ramp)
     every = num["record_every"]  # whole records: simulate() needs a multiple of record_every

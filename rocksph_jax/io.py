@@ -51,9 +51,11 @@ __all__ = [
     "CURVE_COLUMNS", "CURVE_UNITS", "SNAPSHOT_ARRAYS", "FORMAT_NAME", "FORMAT_VERSION",
     "atomic_path", "param_unit", "validate_curve", "validate_snapshot", "validate_meta",
     "write_curve_csv", "read_curve_csv", "write_run", "update_run", "append_snapshot",
-    "read_run", "export_vtk", "read_experimental_curve",
+    "read_run", "read_run_case", "export_vtk", "read_experimental_curve",
 ]
 
+MAX_CURVE_STRAIN = 1.0  # a measured axial strain (fraction) above this is a unit slip
+MAX_CURVE_STRESS_MPA = 5000.0  # no rock carries 5 GPa in uniaxial compression: Pa or kPa
 FORMAT_NAME = "rocksph_jax run"
 FORMAT_VERSION = 1
 
@@ -439,15 +441,44 @@ def _decode(v: Any) -> Any:
     return v
 
 
+@contextlib.contextmanager
+def _open_run(path: Path) -> Iterator[h5py.File]:
+    """Open a run file for reading; every way it can be wrong is a ValueError naming it."""
+    if not path.exists():
+        raise ValueError(f"{path}: run file not found (allowed: a RUN.h5 written by rocksph run)")
+    if path.is_dir():
+        raise ValueError(f"{path}: is a directory; allowed: a RUN.h5 file (e.g. {path}/run.h5)")
+    if not h5py.is_hdf5(path):
+        raise ValueError(f"{path}: not an HDF5 file (allowed: a RUN.h5 written by rocksph run)")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as err:
+        raise ValueError(f"{path}: cannot open the run file: {err}") from None
+    with f:
+        if _decode(f.attrs.get("format")) != FORMAT_NAME:
+            raise ValueError(f"{path}: not a rocksph_jax run file (attribute 'format' missing)")
+        try:
+            yield f
+        except (KeyError, tomllib.TOMLDecodeError) as err:
+            raise ValueError(f"{path}: incomplete or damaged run file ({err})") from None
+
+
+def read_run_case(path: str | os.PathLike) -> dict[str, Any]:
+    """The case (nested dict of its TOML) stored in a run file, without reading the arrays."""
+    path = Path(path)
+    with _open_run(path) as f:
+        return tomllib.loads(_decode(f["config"].attrs["case_toml"]))
+
+
 def read_run(path: str | os.PathLike) -> dict[str, Any]:
     """Read a run file: {'meta', 'curve', 'snapshots', 'restart', 'provenance', 'path'}.
 
     `meta['case']` is parsed back from the stored TOML text; `restart` is None if absent.
+    Raises ValueError naming the file if it is missing, a directory, not HDF5, not a run file,
+    or lacks a group or dataset of the layout.
     """
     path = Path(path)
-    with h5py.File(path, "r") as f:
-        if _decode(f.attrs.get("format")) != FORMAT_NAME:
-            raise ValueError(f"{path}: not a rocksph_jax run file (attribute 'format' missing)")
+    with _open_run(path) as f:
         prov = {k: _decode(v) for k, v in f["provenance"].attrs.items()}
         params = {k: float(ds[()]) for k, ds in f["params"].items()}
         case = tomllib.loads(_decode(f["config"].attrs["case_toml"]))
@@ -459,8 +490,8 @@ def read_run(path: str | os.PathLike) -> dict[str, Any]:
             s.update({name: g[name][()] for name in SNAPSHOT_ARRAYS})
             snaps.append(s)
         restart = {k: ds[()] for k, ds in f["restart"].items()} if "restart" in f else None
-    meta = {"version": prov["version"], "jax_version": prov["jax_version"],
-            "dtype": prov["dtype"], "case": case, "params": params}
+        meta = {"version": prov["version"], "jax_version": prov["jax_version"],
+                "dtype": prov["dtype"], "case": case, "params": params}
     return {"meta": meta, "curve": curve, "snapshots": snaps, "restart": restart,
             "provenance": prov, "path": str(path)}
 
@@ -556,15 +587,26 @@ def read_experimental_curve(
     WebPlotDigitizer's 'X,Y' means strain then stress) and header-less two-column exports.
     `strain_unit` declares the strain column: 'fraction' or 'percent' (divided by 100).
     Returns (axial_strain as a fraction, axial_stress in MPa), float64, in file order.
-    Raises ValueError naming the file, line and column for: no data, fewer than 3 rows, a
-    missing column, a non-number, NaN/inf, decreasing strain, negative strain or stress.
+    Raises ValueError naming the file, line and column for: a missing file, a directory, a
+    binary file, no data, fewer than 3 rows, a missing column, a non-number, NaN/inf,
+    decreasing strain, negative strain or stress, strain above 1 (as a fraction) or stress above
+    5000 MPa (a unit slip).
     """
     if strain_unit not in ("fraction", "percent"):
         raise ValueError(
             f"strain_unit = {strain_unit!r} is out of range: allowed 'fraction' or 'percent'"
         )
     path = Path(path)
-    text = path.read_text(encoding="utf-8-sig")
+    if not path.exists():
+        raise ValueError(f"{path}: curve file not found (allowed: a CSV of axial_strain, "
+                         "axial_stress_MPa)")
+    if path.is_dir():
+        raise ValueError(f"{path}: is a directory; allowed: a curve CSV file")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{path}: not a text CSV (not UTF-8 at byte {err.start}); allowed: a "
+                         "CSV of axial_strain, axial_stress_MPa") from None
     rows = [(i, _split(ln)) for i, ln in enumerate(text.splitlines(), start=1)
             if ln.strip() and not ln.lstrip().startswith("#")]
     if not rows:
@@ -620,6 +662,14 @@ def read_experimental_curve(
             raise ValueError(f"{path}: line {rows[r][0]}, column '{labels[k]}' = "
                              f"{float(values[r, k])!r} is negative; curves are compression "
                              "positive (flip the sign)")
+    for k, arr, hi, hint in ((0, strain, MAX_CURVE_STRAIN, "a fraction; percent values need "
+                              "strain_unit='percent' (--strain-unit percent)"),
+                             (1, stress, MAX_CURVE_STRESS_MPA, "MPa; is it in kPa or Pa?")):
+        if (arr > hi).any():
+            r = int(np.argmax(arr > hi))
+            raise ValueError(f"{path}: line {rows[r][0]}, column '{labels[k]}' = "
+                             f"{float(values[r, k])!r} is out of range: allowed [0, {hi:g}] "
+                             f"({hint})")
     if strain_unit == "fraction" and strain.max() > 0.1:
         warnings.warn(f"{path}: max axial strain {strain.max():.3g} as a fraction is "
                       f"{100 * strain.max():.3g} %; did you mean strain_unit='percent'?",

@@ -4,7 +4,10 @@
 
 * `case.toml` the fully resolved case (every default filled in), before anything runs;
 * `run.h5` config, parameters, curve, snapshots, restart state, provenance; rewritten
-  atomically after every chunk, so a failed or interrupted run leaves its last good state;
+  atomically every `save_interval()` seconds (30 s, `$ROCKSPH_SAVE_EVERY_S`, or the
+  `save_every_s` argument; 0 = every chunk), on a guard failure (the last good state) and on
+  SIGINT / SIGTERM (the last completed chunk), so a failed or interrupted run leaves a valid
+  file that `resume_run` continues; `stress_strain.csv` is written with it in the last two cases;
 * `stress_strain.csv` (compression positive, MPa; `#` header with units and parameters);
 * figures: stress-strain curve, final particle state by failure mechanism, the paper's Table 2
   panels, quasi-static diagnostics and a crack-growth animation.
@@ -15,7 +18,10 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+import os
 import signal
+import threading
 import time
 from pathlib import Path
 
@@ -27,11 +33,26 @@ from rocksph_jax.analysis import curve_summary
 from rocksph_jax.integrate import initial_state
 from rocksph_jax.state import Params, State
 
-__all__ = ["RunSummary", "run_case", "resume_run", "params_dict", "Interrupted"]
+__all__ = [
+    "RunSummary",
+    "run_case",
+    "resume_run",
+    "run_file_case",
+    "save_interval",
+    "params_dict",
+    "Interrupted",
+    "SAVE_EVERY_S",
+    "SAVE_EVERY_ENV",
+]
 
 
 class Interrupted(RuntimeError):
-    """SIGINT / SIGTERM during a run; the run file holds everything done before it."""
+    """SIGINT / SIGTERM during a run; the run file holds everything done before it.
+    `run_file` and `step` (the last completed step saved there) are set once it is saved."""
+
+    def __init__(self, message: str, *, run_file: Path | None = None, step: int | None = None):
+        super().__init__(message)
+        self.run_file, self.step = run_file, step
 
 
 @dataclasses.dataclass
@@ -41,8 +62,9 @@ class RunSummary:
     curve: dict
     wall_s: float
     n_particles: int
-    n_steps: int
+    n_steps: int  # steps run by this call
     files: list[Path]
+    n_steps_before: int = 0  # steps already done (a resumed run)
 
 
 def params_dict(params: Params) -> dict[str, float]:
@@ -63,6 +85,7 @@ def _restart(model, state: State) -> dict[str, np.ndarray]:
     out = runner.restart_arrays(state)
     out["model_neighbour_capacity"] = np.asarray(model.neighbour_capacity)
     out["model_cell_capacity"] = np.asarray(model.cell_capacity)
+    out["model_grid_margin_m"] = np.asarray(model.grid_margin_m, np.float64)
     return out
 
 
@@ -70,46 +93,76 @@ def _raise_interrupt(signum, frame):  # noqa: ARG001
     raise Interrupted(f"signal {signum}")
 
 
+def _defer_signal(signum, frame):  # noqa: ARG001
+    """While the interrupted run's file is being saved: ignore a second Ctrl-C / SIGTERM."""
+
+
 SAVE_EVERY_S = 30.0  # the run file is rewritten at most this often (and on stop / failure)
+SAVE_EVERY_ENV = "ROCKSPH_SAVE_EVERY_S"  # environment override of SAVE_EVERY_S (seconds)
+_SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
 
-def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress, snaps):
+def save_interval(save_every_s: float | None = None) -> float:
+    """Seconds between run-file rewrites: the argument, else $ROCKSPH_SAVE_EVERY_S, else
+    SAVE_EVERY_S. 0 rewrites the file after every chunk."""
+    if save_every_s is None:
+        text = os.environ.get(SAVE_EVERY_ENV)
+        if text is None or not text.strip():
+            return SAVE_EVERY_S
+        try:
+            save_every_s = float(text)
+        except ValueError:
+            raise ValueError(f"{SAVE_EVERY_ENV} = {text!r} is not a number: allowed [0, inf) "
+                             "seconds") from None
+        field = SAVE_EVERY_ENV
+    else:
+        field = "save_every_s"
+    if not (save_every_s >= 0 and math.isfinite(save_every_s)):
+        raise ValueError(f"{field} = {save_every_s!r} is out of range: allowed [0, inf) seconds")
+    return float(save_every_s)
+
+
+def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress, snaps,
+             save_every_s=None, figures=True, steps_before=0):
+    save_every = save_interval(save_every_s)
     out_dir.mkdir(parents=True, exist_ok=True)
     run_file = out_dir / "run.h5"
+    csv_file = out_dir / "stress_strain.csv"
     meta = _meta(setup)
     every = setup.model.record_every
     snap_every = None if snaps <= 0 else max(every, (setup.n_steps // snaps) // every * every)
-    collected = {"records": [], "snaps": list(prior_snaps), "last": None, "saved": time.time()}
+    # `done` = (records, model, state, snapshots) of the last completed chunk, replaced by ONE
+    # assignment, so a signal between two statements never pairs a curve with another state.
+    collected = {"done": ((), setup.model, state, tuple(prior_snaps)), "saved": time.time()}
 
-    def curve_so_far(model):
+    def curve_so_far(model, records):
         parts = [prior_curve] if prior_curve is not None else []
-        parts += [runner.record_to_curve(model, r) for r in collected["records"]]
+        parts += [runner.record_to_curve(model, r) for r in records]
         if not parts:
             return {k: np.zeros(0) for k in io.CURVE_COLUMNS}
         return {k: np.concatenate([p[k] for p in parts]) for k in io.CURVE_COLUMNS}
 
-    def save(model, st):
-        io.write_run(run_file, meta, curve_so_far(model), collected["snaps"], _restart(model, st))
+    def save(records, model, st, snapshots, csv=False):
+        curve = curve_so_far(model, records)
+        io.write_run(run_file, meta, curve, list(snapshots), _restart(model, st))
+        if csv:
+            io.write_curve_csv(csv_file, curve, meta)
         collected["saved"] = time.time()
 
     def on_chunk(model, st, rec):
-        collected["records"].append(rec)
-        collected["last"] = (model, st)
+        records, _, _, snapshots = collected["done"]
         if snap_every and int(st.step) % snap_every < setup.chunk_steps:
-            collected["snaps"].append(runner.snapshot_of(st, setup.params))
-        if time.time() - collected["saved"] > SAVE_EVERY_S:
-            save(model, st)
+            snapshots = (*snapshots, runner.snapshot_of(st, setup.params))
+        collected["done"] = ((*records, rec), model, st, snapshots)
+        if time.time() - collected["saved"] >= save_every:
+            save(*collected["done"])
 
     def on_failure(model, st, _good):
-        io.write_run(
-            run_file,
-            meta,
-            curve_so_far(model),
-            collected["snaps"] + [runner.snapshot_of(st, setup.params)],
-            _restart(model, st),
-        )
+        records, _, _, snapshots = collected["done"]
+        save(records, model, st, (*snapshots, runner.snapshot_of(st, setup.params)), csv=True)
 
-    old = {s: signal.signal(s, _raise_interrupt) for s in (signal.SIGTERM, signal.SIGINT)}
+    main = threading.current_thread() is threading.main_thread()  # signals: main thread only
+    old = {s: signal.signal(s, _raise_interrupt) for s in _SIGNALS} if main else {}
     try:
         out = runner.run_chunked(
             setup.model,
@@ -122,22 +175,27 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
             on_chunk=on_chunk,
             on_failure=on_failure,
         )
-    except (Interrupted, KeyboardInterrupt):
-        if collected["last"] is not None:
-            save(*collected["last"])
-        raise
+        curve = curve_so_far(out.model, collected["done"][0])
+        snapshots = list(collected["done"][3])
+        if not snapshots or snapshots[-1]["step"] != int(out.state.step):
+            snapshots.append(runner.snapshot_of(out.state, setup.params))
+        io.write_run(run_file, meta, curve, snapshots, _restart(out.model, out.state))
+        io.write_curve_csv(csv_file, curve, meta)
+    except (Interrupted, KeyboardInterrupt) as err:
+        for s in old:
+            signal.signal(s, _defer_signal)
+        save(*collected["done"], csv=True)
+        step = int(collected["done"][2].step)
+        why = str(err) or "keyboard interrupt"
+        raise Interrupted(f"{why} at step {step} of {setup.n_steps}; {run_file} holds the run "
+                          f"up to step {step}", run_file=run_file, step=step) from err
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-    curve = curve_so_far(out.model)
-    snapshots = collected["snaps"]
-    if not snapshots or snapshots[-1]["step"] != int(out.state.step):
-        snapshots.append(runner.snapshot_of(out.state, setup.params))
-    io.write_run(run_file, meta, curve, snapshots, _restart(out.model, out.state))
-    io.write_curve_csv(out_dir / "stress_strain.csv", curve, meta)
     onset = _damage_onset_strain(snapshots, curve)
-    files = [run_file, out_dir / "stress_strain.csv", out_dir / "case.toml"]
-    files += plotting.plot_run(io.read_run(run_file), out_dir)
+    files = [run_file, csv_file, out_dir / "case.toml"]
+    if figures:
+        files += plotting.plot_run(io.read_run(run_file), out_dir)
     return RunSummary(
         out_dir,
         curve_summary(curve, damage_onset_strain=onset),
@@ -146,7 +204,13 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
         state.n,
         n_steps,
         files,
+        steps_before,
     )
+
+
+def _write_case(out_dir: Path, case) -> None:
+    with io.atomic_path(out_dir / "case.toml") as tmp:
+        tmp.write_text(config.case_to_toml(case), encoding="utf-8")
 
 
 def _damage_onset_strain(snapshots, curve) -> float | None:
@@ -158,16 +222,34 @@ def _damage_onset_strain(snapshots, curve) -> float | None:
 
 
 def run_case(
-    setup: config.Setup, out_dir: str | Path, *, progress: bool = True, snapshots: int = 12
+    setup: config.Setup,
+    out_dir: str | Path,
+    *,
+    progress: bool = True,
+    snapshots: int = 12,
+    save_every_s: float | None = None,
+    figures: bool = True,
 ) -> RunSummary:
-    """Run a built case from rest and write all outputs to `out_dir`."""
+    """Run a built case from rest and write all outputs to `out_dir`.
+
+    The run file is rewritten every `save_every_s` seconds (default: `save_interval()`), on a
+    guard failure (last good state) and on SIGINT / SIGTERM (last completed chunk; then
+    `Interrupted` is raised). `figures=False` writes the data files only.
+    """
+    save_interval(save_every_s)  # refuse a bad interval before anything runs
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "case.toml").write_text(config.case_to_toml(setup.case))
+    _write_case(out_dir, setup.case)
     state = initial_state(
         setup.model, setup.params, setup.particles.X0, setup.particles.edge_weight
     )
-    return _execute(setup, state, out_dir, None, [], setup.n_steps, progress, snapshots)
+    return _execute(setup, state, out_dir, None, [], setup.n_steps, progress, snapshots,
+                    save_every_s, figures)
+
+
+def run_file_case(run_file: str | Path) -> dict:
+    """The resolved case stored in a run file (validated), without reading the arrays."""
+    return config.resolve_case(io.read_run_case(run_file))
 
 
 def resume_run(
@@ -176,24 +258,46 @@ def resume_run(
     *,
     progress: bool = True,
     snapshots: int = 12,
+    save_every_s: float | None = None,
+    figures: bool = True,
 ) -> RunSummary:
-    """Continue a run from the restart state in `run_file` to its case's final strain."""
+    """Continue a run from the restart state in `run_file` to its case's final strain.
+
+    Bit-for-bit: the continued run gives the same curve and state as an uninterrupted one (the
+    chunk boundaries and the neighbour capacities are those of the original run). A float64
+    case needs 64-bit JAX enabled before the call (the CLI does it).
+    """
+    save_interval(save_every_s)
     run = io.read_run(run_file)
-    setup = config.build(run["meta"]["case"])
     restart = run["restart"]
+    if restart is None:
+        raise ValueError(f"{run_file}: the run file has no /restart group (written without a "
+                         "restart state): allowed a run.h5 written by `rocksph run`")
+    try:
+        setup = config.build(run["meta"]["case"])
+    except ValueError as err:
+        raise ValueError(f"{run_file}: stored case: {err}") from None
+    for key in ("model_neighbour_capacity", "model_cell_capacity", "step"):
+        if key not in restart:
+            raise ValueError(f"{run_file}: restart data lacks '{key}'")
+    done = int(restart["step"])
+    if done >= setup.n_steps:
+        raise ValueError(f"{run_file}: the run is complete ({done} of {setup.n_steps} steps); "
+                         "allowed: a run file of an unfinished run")
     model = setup.model.replace(
         neighbour_capacity=int(restart["model_neighbour_capacity"]),
         cell_capacity=int(restart["model_cell_capacity"]),
+        grid_margin_m=float(restart.get("model_grid_margin_m", setup.model.grid_margin_m)),
     )
     setup = dataclasses.replace(setup, model=model)
     template = initial_state(model, setup.params, setup.particles.X0, setup.particles.edge_weight)
-    state = runner.state_from_arrays(template, restart)
-    done = int(state.step)
-    if done >= setup.n_steps:
-        raise ValueError(f"{run_file}: the run is complete ({done} of {setup.n_steps} steps)")
+    try:
+        state = runner.state_from_arrays(template, restart)
+    except ValueError as err:
+        raise ValueError(f"{run_file}: {err} (the run file does not match its case)") from None
     out_dir = Path(out_dir) if out_dir is not None else Path(run_file).parent
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "case.toml").write_text(config.case_to_toml(setup.case))
+    _write_case(out_dir, setup.case)
     return _execute(
         setup,
         state,
@@ -203,4 +307,7 @@ def resume_run(
         setup.n_steps - done,
         progress,
         snapshots,
+        save_every_s,
+        figures,
+        done,
     )

@@ -1,0 +1,374 @@
+"""Many runs of one particle layout: a batch of `Params` through one compile.
+
+Runs whose `Model`, particles (reference positions and edge weights) and step count are the
+same differ only in `Params` (cohesion, softening threshold, Weibull k and m, friction angle,
+platen friction, ...). `group_setups` finds those groups; `run_batch` runs one group in host
+chunks, in one of two ways:
+
+* `mode="vmap"`: `jax.vmap(simulate, in_axes=(None, 0, 0, None))` over stacked Params and a
+  batched state: ONE compiled program advances every member; with more than one device the
+  batch axis is sharded over them (`jax.sharding.NamedSharding`, members padded to a multiple
+  of the device count). `simulate`'s neighbour-rebuild `lax.cond` becomes a `select` under
+  `vmap` (both branches computed every step), and batched gathers are slower than unbatched
+  ones on CPU: measured in `benchmarks/batch.py` and docs/studies.md. On one CPU the batch is
+  *slower* than running the members one after another.
+* `mode="loop"`: the members one after another through the same jitted `simulate` (one compile
+  too: the compile key is the Model and the chunk length, shared by the group).
+* `mode="auto"` (default): `vmap` on an accelerator (GPU/TPU), `loop` on CPU.
+
+Both give the same curves (float64: to round-off; tested). After each chunk the host checks,
+per member: neighbour overflow (capacities grow for the whole group and the chunk is rerun),
+non-finite values (that member stops with its error recorded; the others go on), the first
+failed particle (`fail_mode > 0`, so the crack initiation stress is known to one chunk), and
+platen-friction diagnostics (`platen_friction_check`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rocksph_jax import contact, runner
+from rocksph_jax.config import Setup
+from rocksph_jax.integrate import initial_state, rebuild_neighbours, simulate
+from rocksph_jax.state import Model, Params, State
+
+__all__ = [
+    "BatchMode",
+    "MemberResult",
+    "layout_key",
+    "group_setups",
+    "stack_params",
+    "resolve_mode",
+    "run_batch",
+    "platen_friction_check",
+]
+
+BatchMode = Literal["auto", "vmap", "loop"]
+
+
+@dataclasses.dataclass
+class MemberResult:
+    """One member of a batch after its run.
+
+    `curve`: the I/O curve (compression positive, MPa; `runner.record_to_curve`).
+    `first_failure_steps`: (start, end) step of the host chunk in which the first particle
+    failed (fail_mode > 0), or None if none failed. `chunk_stats`: one dict per chunk (step,
+    failed-particle counts, platen friction diagnostics). `error`: None, or why the member
+    stopped early (its curve and state are then those of its last good chunk).
+    """
+
+    index: int
+    model: Model
+    params: Params
+    state: State
+    curve: dict[str, np.ndarray]
+    snapshots: list[dict]
+    first_failure_steps: tuple[int, int] | None
+    chunk_stats: list[dict]
+    error: str | None
+    wall_s: float
+    mode: str
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+def layout_key(setup: Setup) -> tuple:
+    """Hashable key of what one compile fixes: Model, particle layout, steps, chunk length."""
+    p = setup.particles
+    digest = hashlib.sha1()
+    for a in (p.X0, p.edge_weight):
+        digest.update(np.ascontiguousarray(a).tobytes())
+    return (setup.model, digest.hexdigest(), int(setup.n_steps), int(setup.chunk_steps))
+
+
+def group_setups(setups: Sequence[Setup]) -> list[list[int]]:
+    """Indices of `setups` grouped by `layout_key`, in order of first appearance."""
+    groups: dict[tuple, list[int]] = {}
+    for i, s in enumerate(setups):
+        groups.setdefault(layout_key(s), []).append(i)
+    return list(groups.values())
+
+
+def stack_params(params: Sequence[Params]) -> Params:
+    """One Params whose leaves have a leading batch axis (len(params),)."""
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *params)
+
+
+def resolve_mode(mode: str) -> str:
+    """'auto' -> 'vmap' on an accelerator, 'loop' on CPU (where vmap is slower; see module)."""
+    if mode not in ("auto", "vmap", "loop"):
+        raise ValueError(f"batch mode = {mode!r}: allowed 'auto', 'vmap', 'loop'")
+    if mode == "auto":
+        return "loop" if jax.default_backend() == "cpu" else "vmap"
+    return mode
+
+
+# ---- per-chunk host checks ----------------------------------------------------------------
+
+
+_platen_forces = jax.jit(contact.platen_forces, static_argnums=0)
+
+
+@jax.jit
+def _sign_stats(fx, fy, vx, x, ux, centre, v_eps):
+    contact_ = fy != 0
+    slip = contact_ & (jnp.abs(vx) > v_eps) & (fx != 0)
+    side = jnp.sign(x - centre)
+    n_slip = jnp.sum(slip)
+    opposes = jnp.where(n_slip > 0, jnp.sum(slip & (fx * vx < 0)) / jnp.maximum(n_slip, 1),
+                        jnp.nan)
+    fabs = jnp.sum(jnp.where(contact_, jnp.abs(fx), 0.0))
+    inward = jnp.where(fabs > 0, -jnp.sum(jnp.where(contact_, fx * side, 0.0))
+                       / jnp.maximum(fabs, 1e-30), jnp.nan)
+    outward_u = jnp.sum(jnp.where(contact_, ux * side, 0.0)) / jnp.maximum(jnp.sum(contact_), 1)
+    mobilised = fabs / jnp.maximum(jnp.sum(jnp.where(contact_, jnp.abs(fy), 0.0)), 1e-30)
+    return n_slip, opposes, inward, outward_u, mobilised
+
+
+def platen_friction_check(model: Model, params: Params, state: State) -> dict[str, float]:
+    """Direction of the platen friction on the particles touching a platen, at this state.
+
+    Returns `friction_opposes_slip` (fraction of sliding contact particles, |v_x| > the slip
+    velocity scale, whose friction force points against their lateral velocity; 1 = Coulomb
+    friction as it must be), `friction_inward` (-sum f_x sign(x - W/2) / sum |f_x| over the
+    contact particles: +1 = all friction points to the specimen's centre line, i.e. it resists
+    the lateral expansion and confines the ends; -1 = it pushes them apart), `contact_outward_mm`
+    (mean u_x sign(x - W/2) of the contact particles, mm: > 0 = the ends widen), and
+    `friction_mobilised` (sum |f_t| / sum |f_n| over them: <= mu; = mu at full sliding).
+    """
+    if not (model.platens and model.friction):
+        return {}
+    t = state.step.astype(params.dt_s.dtype) * params.dt_s
+    pf = _platen_forces(model, params, state.positions, state.v, state.mass_kg_m, t)
+    n_slip, opp, inward, outward, mob = _sign_stats(
+        pf.force[:, 0], pf.force[:, 1], state.v[:, 0], state.positions[:, 0], state.u[:, 0],
+        0.5 * model.width_m, model.friction_slip_velocity_m_s,
+    )
+    return {
+        "friction_sliding_particles": int(n_slip),
+        "friction_opposes_slip": float(opp),
+        "friction_inward": float(inward),
+        "contact_outward_mm": float(outward) * 1e3,
+        "friction_mobilised": float(mob),
+    }
+
+
+def _chunk_stats(model: Model, params: Params, state: State) -> dict:
+    fm = np.asarray(state.fail_mode)
+    out = {"step": int(state.step), "n_tensile": int(np.sum(fm == 1)),
+           "n_shear": int(np.sum(fm == 2))}
+    out.update(platen_friction_check(model, params, state))
+    return out
+
+
+def _snap_every(n_steps: int, every: int, snapshots: int) -> int | None:
+    if snapshots <= 0:
+        return None
+    return max(every, (n_steps // snapshots) // every * every)
+
+
+class _Member:
+    """Host-side bookkeeping of one member during a batch."""
+
+    def __init__(self, index: int, setup: Setup, snapshots: int):
+        self.index, self.setup = index, setup
+        self.records: list = []
+        self.snaps: list[dict] = []
+        self.stats: list[dict] = []
+        self.first: tuple[int, int] | None = None
+        self.error: str | None = None
+        self.snap_every = _snap_every(setup.n_steps, setup.model.record_every, snapshots)
+        self.wall = 0.0
+
+    def after_chunk(self, model: Model, state: State, rec, start_step: int) -> None:
+        p = self.setup.params
+        self.records.append(jax.tree_util.tree_map(np.asarray, rec))
+        st = _chunk_stats(model, p, state)
+        self.stats.append(st)
+        if self.first is None and st["n_tensile"] + st["n_shear"] > 0:
+            self.first = (start_step, int(state.step))
+        step = int(state.step)
+        if self.snap_every and step % self.snap_every < self.setup.chunk_steps:
+            self.snaps.append(runner.snapshot_of(state, p))
+
+    def result(self, model: Model, state: State, mode: str) -> MemberResult:
+        if not self.snaps or self.snaps[-1]["step"] != int(state.step):
+            self.snaps.append(runner.snapshot_of(state, self.setup.params))
+        if self.records:
+            rec = jax.tree_util.tree_map(lambda *a: np.concatenate(a), *self.records)
+            curve = runner.record_to_curve(model, rec)
+        else:
+            curve = runner.record_to_curve(model, _empty_record(model))
+        return MemberResult(self.index, model, self.setup.params, state, curve, self.snaps,
+                            self.first, self.stats, self.error, self.wall, mode)
+
+
+def _empty_record(model: Model):
+    from rocksph_jax.integrate import Record
+
+    z = np.zeros(0)
+    return Record(*([z] * (len(dataclasses.fields(Record)) - 1)), np.zeros(0, bool))
+
+
+def _check_group(setups: Sequence[Setup]) -> None:
+    keys = {layout_key(s) for s in setups}
+    if len(keys) != 1:
+        raise ValueError(
+            "run_batch: the setups do not share one layout (Model, particles, step count, chunk "
+            "length); split them with group_setups first"
+        )
+
+
+def run_batch(
+    setups: Sequence[Setup],
+    *,
+    mode: BatchMode = "auto",
+    snapshots: int = 6,
+    on_progress: Callable[[int], None] | None = None,
+    on_result: Callable[[int, MemberResult], None] | None = None,
+) -> list[MemberResult]:
+    """Run every setup of one layout group from rest; returns one MemberResult per setup.
+
+    `on_progress(steps)` is called after each chunk with the member-steps just completed (for a
+    study-wide progress bar); `on_result(i, result)` as soon as member i is finished (in loop
+    mode after each member, in vmap mode for all at the end). `snapshots`: particle snapshots
+    kept per member (plus the last).
+    """
+    if not setups:
+        return []
+    _check_group(setups)
+    mode = resolve_mode(mode)
+    members = [_Member(i, s, snapshots) for i, s in enumerate(setups)]
+    if mode == "loop":
+        results = []
+        for m in members:
+            results.append(_run_one(m, on_progress))
+            if on_result is not None:
+                on_result(m.index, results[-1])
+        return results
+    results = _run_vmap(members, on_progress)
+    if on_result is not None:
+        for r in results:
+            on_result(r.index, r)
+    return results
+
+
+def _run_one(m: _Member, on_progress) -> MemberResult:
+    s = m.setup
+    state = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
+    last = {"model": s.model, "state": state, "start": 0}
+    t0 = time.perf_counter()
+
+    def on_chunk(model, st, rec):
+        m.after_chunk(model, st, rec, last["start"])
+        if on_progress is not None:
+            on_progress(int(st.step) - last["start"])
+        last.update(model=model, state=st, start=int(st.step))
+
+    try:
+        runner.run_chunked(s.model, s.params, state, s.n_steps, chunk_steps=s.chunk_steps,
+                           progress=False, on_chunk=on_chunk)
+    except runner.SimulationError as err:
+        m.error = str(err)
+        if on_progress is not None:
+            on_progress(s.n_steps - last["start"])
+    m.wall = time.perf_counter() - t0
+    return m.result(last["model"], last["state"], "loop")
+
+
+# ---- the vmapped path -----------------------------------------------------------------------
+
+_vmapped = jax.jit(jax.vmap(simulate, in_axes=(None, 0, 0, None)), static_argnums=(0, 3))
+_vrebuild = jax.jit(jax.vmap(rebuild_neighbours, in_axes=(None, None, 0)), static_argnums=0)
+
+
+def _take(tree, i: int):
+    return jax.tree_util.tree_map(lambda a: a[i], tree)
+
+
+def _shard(tree, n_dev: int):
+    """Place the leading (batch) axis of every leaf across the devices."""
+    if n_dev <= 1:
+        return tree
+    mesh = jax.sharding.Mesh(np.array(jax.devices()), ("batch",))
+    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+    return jax.device_put(tree, sharding)
+
+
+def _grow(model: Model, state: State, alive: np.ndarray) -> Model:
+    nb = state.nbrs
+    count = int(np.max(np.asarray(nb.max_count)[alive]))
+    cell = int(np.max(np.asarray(nb.max_cell_count)[alive]))
+    k = max(model.neighbour_capacity, int(math.ceil(count * 1.25 / 4)) * 4)
+    c = max(model.cell_capacity, cell + 4)
+    return model.replace(neighbour_capacity=k, cell_capacity=c)
+
+
+def _with_capacity(model: Model, state: State) -> State:
+    nbrs = _vrebuild(model, state.X0, state.u)
+    nbrs = dataclasses.replace(nbrs, n_builds=state.nbrs.n_builds + 1)
+    return state.replace(nbrs=nbrs)
+
+
+def _keep_alive(keep, new: State, old: State) -> State:
+    """Per member: the new state where `keep`, else the old one."""
+    return jax.tree_util.tree_map(
+        lambda a, b: jnp.where(keep.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old)
+
+
+def _run_vmap(members: list[_Member], on_progress) -> list[MemberResult]:
+    s0 = members[0].setup
+    model, n_steps, chunk = s0.model, s0.n_steps, s0.chunk_steps
+    n_dev = jax.device_count()
+    b = len(members)
+    b_pad = n_dev * math.ceil(b / n_dev) if n_dev > 1 else b
+    plist = [m.setup.params for m in members] + [members[-1].setup.params] * (b_pad - b)
+    params = _shard(stack_params(plist), n_dev)
+    one = initial_state(model, s0.params, s0.particles.X0, s0.particles.edge_weight)
+    state = _shard(jax.tree_util.tree_map(lambda a: jnp.stack([a] * b_pad), one), n_dev)
+    alive = np.ones(b_pad, bool)
+    alive[b:] = False  # padding members are never reported
+    t0 = time.perf_counter()
+    done = 0
+    while done < n_steps and alive[:b].any():
+        n = min(chunk, n_steps - done)
+        new_state, rec = _vmapped(model, params, state, n)
+        if np.any(np.asarray(new_state.nbrs.overflow)[alive]):
+            model = _grow(model, new_state, alive)
+            state = _with_capacity(model, state)
+            continue
+        rec = jax.tree_util.tree_map(np.asarray, rec)
+        finite = np.all(rec.finite, axis=1)
+        for i in np.nonzero(alive[:b] & ~finite[:b])[0]:
+            k = int(np.argmin(rec.finite[i]))
+            members[i].error = (
+                f"non-finite state by step {done + (k + 1) * model.record_every} (t = "
+                f"{float(rec.time_s[i, k]):.6e} s); last good state is step {done}"
+            )
+            alive[i] = False
+        # members that stopped keep their last good state (so they stay finite and quiet)
+        state = _keep_alive(jnp.asarray(alive), new_state, state)
+        for i in np.nonzero(alive[:b])[0]:
+            members[i].after_chunk(model, _take(state, i), _take(rec, i), done)
+        done += n
+        if on_progress is not None:
+            on_progress(n * b)
+    wall = (time.perf_counter() - t0) / b
+    results = []
+    for i, m in enumerate(members):
+        m.wall = wall
+        results.append(m.result(model, _take(state, i), "vmap"))
+    if done < n_steps and on_progress is not None:
+        on_progress((n_steps - done) * b)
+    return results

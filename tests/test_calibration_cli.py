@@ -1,0 +1,73 @@
+"""`rocksph calibrate` in-process on the tiny scene with the shipped SYNTHETIC curve (2 Adam
+iterations): fit.json keys, figures, and one-line errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from calibration import cheng2018, cli, make_synthetic, yang2022
+from rocksph_jax import config
+
+DATA = Path(__file__).resolve().parents[1] / "calibration" / "data"
+CURVE = DATA / "synthetic_45deg_curve.csv"
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _argv(out: Path, *extra: str, fit: str = ",".join(make_synthetic.TRUTH)) -> list[str]:
+    sets = [a for s in make_synthetic.TINY_SETS for a in ("--set", s)]
+    return [str(make_synthetic.EXAMPLE), "--curve", str(CURVE), "--fit", fit,
+            "--stations", "36", "--out", str(out), *sets, *extra]
+
+
+def test_synthetic_curve_is_labelled_synthetic():
+    head = [ln for ln in CURVE.read_text().splitlines() if ln.startswith("#")]
+    text = "\n".join(head).lower()
+    assert "synthetic" in head[0].lower() and "not experimental" in text
+    for word in ("parameters", "noise", "command", "cohesion_mpa"):
+        assert word in text
+
+
+def test_calibrate_writes_fit_json_and_figures(tmp_path, capsys):
+    out = tmp_path / "fit"
+    args = cli.parse_args(_argv(out, "--iterations", "2", "--start", "cohesion_MPa=13.5",
+                                "--start", "weibull_m=8.5"))
+    assert cli.main_calibrate(args) == 0
+    res = json.loads((out / "fit.json").read_text())
+    for key in ("parameters", "loss_history", "converged", "start", "units", "iterations",
+                "laplace_std", "correlation", "sensitivity", "loss_terms", "stations"):
+        assert key in res, key
+    assert list(res["parameters"]) == list(make_synthetic.TRUTH)
+    assert res["start"]["cohesion_MPa"] == pytest.approx(13.5)
+    assert res["start"]["weibull_m"] == pytest.approx(8.5)
+    assert res["units"]["cohesion_MPa"] == "MPa"
+    assert isinstance(res["converged"], bool) and res["iterations"] == 2
+    assert len(res["loss_history"]) == 3 and res["loss_history"][-1] < res["loss_history"][0]
+    assert len(res["correlation"]) == 4 and len(res["stations"]["strain"]) == 36
+    for name in ("fit_curve.png", "loss_history.png", "parameter_traces.png", "sensitivity.png"):
+        data = (out / name).read_bytes()
+        assert data.startswith(PNG) and len(data) > 2000, name
+    assert (out / "fit_state.json").exists()
+    assert "iteration 2" in capsys.readouterr().out
+
+
+def test_calibrate_errors_name_the_option(tmp_path):
+    with pytest.raises(ValueError, match="weibull_q"):
+        cli.main_calibrate(cli.parse_args(_argv(tmp_path, fit="cohesion_MPa,weibull_q")))
+    with pytest.raises(ValueError, match="--iterations"):
+        cli.main_calibrate(cli.parse_args(_argv(tmp_path, "--iterations", "-1")))
+    with pytest.raises(ValueError, match="not among the fitted"):
+        cli.main_calibrate(cli.parse_args(_argv(tmp_path, "--start", "friction_angle_deg=40")))
+
+
+def test_experiment_cases_build():
+    """The Yang and (assumed) Cheng specimens are valid cases: geometry, ranges, flaw."""
+    yang = config.build(config.resolve_case(yang2022.case(dx_mm=2.0)))
+    assert yang.specimen.width_m == pytest.approx(0.05) and len(yang.specimen.flaws) == 1
+    assert yang.params.cohesion_pa == pytest.approx(15e6)
+    assert 1000 < yang.particles.n < 1300
+    cheng = config.resolve_case(cheng2018.case(angle_deg=30.0))
+    assert "ASSUMED" in cheng["meta"]["description"]
+    assert cheng["flaws"][0]["angle_deg"] == 30.0

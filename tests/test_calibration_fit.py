@@ -1,0 +1,101 @@
+"""Twin experiment and fit-loop mechanics on the tiny 45 deg scene (CPU-sized).
+
+Twin: the curve is the solver's own at known parameters (the project defaults); the fit starts
+30 % off in each of the four parameters and must recover all of them within 5 %. It uses
+Levenberg-Marquardt on the jacfwd curve Jacobian (docs/calibration.md: identifiability).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import optax
+import pytest
+
+from calibration import analysis, curves, fit, losses, make_synthetic, transforms
+from rocksph_jax import integrate
+
+NAMES = list(make_synthetic.TRUTH)
+TRUTH = np.array(list(make_synthetic.TRUTH.values()))
+# 30 % off in each parameter. The signs matter (docs/calibration.md): cohesion and softening
+# threshold trade off along one valley and log10 k and m along another; this start lies across
+# both valleys. Starts along them ((1.3, 0.7, 1.3, 1.3)) can end in a local minimum.
+START_FACTORS = np.array([0.7, 1.3, 0.7, 0.7])
+N_STATIONS = 36  # same shapes as tests/test_calibration_gradients.py: one compile
+
+
+@pytest.fixture(scope="module")
+def twin():
+    s = make_synthetic.tiny_setup()
+    st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
+    rec = curves.record_strains(s.model, s.params, s.n_steps)
+    stations = curves.make_stations(curves.station_grid(rec[-1] / N_STATIONS, rec[-1],
+                                                        N_STATIONS), rec)
+    specs = transforms.specs(NAMES)
+    y = fit.sampled_curve(s.model, s.params, st, s.n_steps, stations)
+    target = losses.make_target(stations.strain, y)
+    return fit.Problem(s.model, s.params, st, s.n_steps, specs, stations, target)
+
+
+def test_twin_experiment_recovers_four_parameters(twin, tmp_path):
+    z0 = twin.latent(TRUTH * START_FACTORS)
+    res = fit.fit(twin, z0, method="lm", iterations=25, state_file=tmp_path / "lm.json")
+    rel = res.values / TRUTH - 1.0
+    assert np.all(np.abs(rel) < 0.05), dict(zip(NAMES, rel.round(4).tolist(), strict=True))
+    assert res.loss < 1e-3 * res.history["loss"][0]
+    state = json.loads((tmp_path / "lm.json").read_text())
+    assert state["done"] and state["method"] == "lm" and state["names"] == NAMES
+    # identifiability report at the optimum: finite, symmetric correlations in [-1, 1]
+    info = analysis.analyse(twin, res.z)
+    corr = np.asarray(info["correlation"])
+    np.testing.assert_allclose(corr, corr.T, atol=1e-12)
+    assert np.all(np.abs(corr) <= 1.0) and np.allclose(np.diag(corr), 1.0)
+    assert np.all(np.isfinite(info["laplace_std"])) and info["condition_number"] > 1
+    assert np.asarray(info["sensitivity"]).shape == (N_STATIONS, 4)
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def test_adam_resume_continues_identically(twin, tmp_path):
+    z0 = twin.latent(TRUTH * np.array([1.1, 0.9, 1.0, 1.0]))
+    kw = dict(method="adam", optimizer=optax.adam(0.05))
+    full = fit.fit(twin, z0, iterations=1, state_file=tmp_path / "a.json", **kw)
+
+    def stop_at_1(i, info):
+        if i == 1:
+            raise _Interrupt  # after iteration 1's state was written, like a killed process
+
+    with pytest.raises(_Interrupt):
+        fit.fit(twin, z0, iterations=1, state_file=tmp_path / "b.json", callback=stop_at_1,
+                **kw)
+    data = json.loads((tmp_path / "b.json").read_text())
+    assert not data["done"] and data["iteration"] == 1 and len(data["history"]["loss"]) == 1
+    resumed = fit.fit(twin, z0, iterations=1, state_file=tmp_path / "b.json", resume=True, **kw)
+    assert resumed.iterations == full.iterations == 1 and len(full.history["loss"]) == 2
+    assert resumed.history["loss"] == full.history["loss"]
+    assert resumed.history["z"] == full.history["z"]
+    assert full.history["loss"][-1] < full.history["loss"][0]
+    # a finished state file is returned as is; a state of another method is refused
+    again = fit.fit(twin, z0, iterations=1, state_file=tmp_path / "a.json", resume=True, **kw)
+    assert again.history == full.history
+    with pytest.raises(ValueError, match="method"):
+        fit.fit(twin, z0, method="lm", iterations=1, state_file=tmp_path / "a.json",
+                resume=True)
+
+
+def test_multi_start_and_argument_checks(twin):
+    z0 = twin.latent(TRUTH)
+    starts = fit.random_starts(z0, 3, spread=0.2, seed=1)
+    assert len(starts) == 3 and np.array_equal(starts[0], z0)
+    np.testing.assert_array_equal(starts[2], fit.random_starts(z0, 3, spread=0.2, seed=1)[2])
+    best, results = fit.multi_start(twin, starts[:2], method="adam", iterations=0)
+    assert len(results) == 2 and best.loss == min(r.loss for r in results)
+    assert best.loss == pytest.approx(0.0, abs=1e-20)  # the first start is the truth
+    with pytest.raises(ValueError, match="method"):
+        fit.fit(twin, z0, method="bfgs")
+    with pytest.raises(ValueError, match="mode"):
+        fit.Problem(twin.model, twin.params, twin.state, twin.n_steps, twin.specs,
+                    twin.stations, twin.target, mode="sideways")
