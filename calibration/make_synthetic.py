@@ -7,11 +7,8 @@ CPU-friendly twin of the 45 deg single-flaw case (examples/single_flaw_45deg.tom
 `TINY_SETS` overrides: 10 x 20 mm specimen, dx 1.25 mm (126 particles), one 5 x 1.25 mm flaw at
 45 deg, platen 2 m/s, to 0.8 % axial strain, float64, smooth switches of sharpness 30), plus
 Gaussian noise of `NOISE_MPA` (seeded). The file's '#' header says all of this, including the
-command. Calibrating it with the same overrides is a twin experiment (docs/calibration.md):
-
-    rocksph calibrate examples/single_flaw_45deg.toml --curve \\
-        calibration/data/synthetic_45deg_curve.csv --fit cohesion_MPa,softening_threshold \\
-        $(python -m calibration.make_synthetic --print-sets)
+command. Calibrating it with the same overrides is a twin experiment (docs/calibration.md);
+`--print-sets` prints the overrides as `--set` options for `rocksph calibrate`.
 """
 
 from __future__ import annotations

@@ -249,7 +249,11 @@ def run_case(
 
 def run_file_case(run_file: str | Path) -> dict:
     """The resolved case stored in a run file (validated), without reading the arrays."""
-    return config.resolve_case(io.read_run_case(run_file))
+    raw = io.read_run_case(run_file)
+    try:
+        return config.resolve_case(raw)
+    except ValueError as err:
+        raise ValueError(f"{run_file}: stored case: {err}") from None
 
 
 def resume_run(

@@ -133,7 +133,14 @@ def grow_capacity(model: Model, state: State) -> Model:
     if np.isfinite(outside) and outside > max(margin, 2 * model.cutoff_m):
         margin = min(1.25 * outside + model.cutoff_m,
                      DOMAIN_MARGIN * max(model.width_m, model.height_m) + model.cutoff_m)
-    return model.replace(neighbour_capacity=k, cell_capacity=c, grid_margin_m=float(margin))
+    ghost = model.ghost_capacity
+    if (bool(nb.overflow) and int(nb.max_count) <= model.neighbour_capacity
+            and int(nb.max_cell_count) <= model.cell_capacity):  # the ghost-platen band overflowed
+        from rocksph_jax.contact import ghost_band_capacity
+
+        ghost = 2 * (ghost or ghost_band_capacity(model))
+    return model.replace(neighbour_capacity=k, cell_capacity=c, grid_margin_m=float(margin),
+                         ghost_capacity=ghost)
 
 
 def capacity_limits(model: Model) -> tuple[int, int]:

@@ -68,11 +68,14 @@ def test_domain_guard_names_the_particle(tiny):
 
 def test_speed_guard(tiny):
     setup, state = tiny
-    c_l = float(setup.params.p_wave_speed_m_s)
-    # the whole specimen flung sideways at twice the P-wave speed (a blow-up's signature)
+    # a rock 10^4 times denser (c_l / 100 = 16.6 m/s; same time step, same compiled chunk), the
+    # whole specimen flung sideways at twice that P-wave speed: it stays inside the neighbour
+    # grid (0.3 mm per record) and trips the speed guard at the first record
+    params = setup.params.replace(density_kg_m3=setup.params.density_kg_m3 * 1e4)
+    c_l = float(params.p_wave_speed_m_s)
     fast = state.replace(v=state.v.at[:, 0].set(2.0 * c_l))
     with pytest.raises(runner.SimulationError) as info:
-        _run(setup, fast, 200)
+        runner.run_chunked(setup.model, params, fast, 200, chunk_steps=100, progress=False)
     err = info.value
     assert err.kind == "speed" and err.step == 20 and err.last_good_step == 0
     assert f"the P-wave speed c_l = {c_l:.4g} m/s" in str(err)
