@@ -17,6 +17,7 @@ import json
 import math
 import os
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, Literal
 
 import jax
@@ -66,7 +67,11 @@ def _write_state(path: str | os.PathLike, payload: dict[str, Any]) -> None:
 
 
 def _read_state(path, method: str, names: list[str]) -> dict[str, Any]:
-    data = json.loads(open(path, encoding="utf-8").read())
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: fit state is not valid JSON ({err}); delete it to start "
+                         "afresh") from None
     if data.get("version") != STATE_VERSION:
         raise ValueError(f"{path}: fit state version {data.get('version')!r}; expected "
                          f"{STATE_VERSION}")
@@ -151,8 +156,9 @@ def fit(problem: Problem, z0: np.ndarray, *, method: Literal["adam", "lm"] = "ad
     residual Jacobian: forward mode recommended). Converged: loss <= atol, or a relative loss
     decrease < ftol `patience` times in a row (Adam) / on an accepted step (LM), or an LM step
     with max |dz| < xtol; `max_step` caps an LM step (latent units). The state file (JSON,
-    written atomically after every iteration) lets `resume=True` continue identically.
-    Returns the best evaluated point.
+    written atomically after every iteration) lets `resume=True` continue identically (also a
+    finished run stopped by the iteration limit, given more `iterations`). Returns the best
+    evaluated point.
     """
     if method not in ("adam", "lm"):
         raise ValueError(f"method = {method!r} is out of range: allowed 'adam' or 'lm'")
@@ -166,8 +172,13 @@ def fit(problem: Problem, z0: np.ndarray, *, method: Literal["adam", "lm"] = "ad
     if resume and state_file is not None and os.path.exists(state_file):
         data = _read_state(state_file, method, problem.names)
         loop.restore(data)
-        if data.get("done"):
+        more = data.get("message") == "iteration limit" and iterations > loop.it
+        if data.get("done") and not more:
             return loop.result()
+        if data.get("done") and method == "adam":  # extend a finished run: its last point is
+            for v in loop.hist.values():  # evaluated again (same numbers) and updated from
+                v.pop()
+            loop.small = max(loop.small - 1, 0)
     if method == "adam":
         _adam(loop, opt, iterations, ftol, atol, patience, dtype)
     else:

@@ -81,6 +81,10 @@ def test_adam_resume_continues_identically(twin, tmp_path):
     # a finished state file is returned as is; a state of another method is refused
     again = fit.fit(twin, z0, iterations=1, state_file=tmp_path / "a.json", resume=True, **kw)
     assert again.history == full.history
+    # ... and extended by more iterations: the same first iterates, then one more
+    longer = fit.fit(twin, z0, iterations=2, state_file=tmp_path / "a.json", resume=True, **kw)
+    assert longer.iterations == 2 and len(longer.history["loss"]) == 3
+    assert longer.history["loss"][:2] == full.history["loss"]
     with pytest.raises(ValueError, match="method"):
         fit.fit(twin, z0, method="lm", iterations=1, state_file=tmp_path / "a.json",
                 resume=True)
