@@ -13,7 +13,7 @@ particles). Differentiated parameters: cohesion, softening threshold, log10 k, m
 
 Time: wall seconds of the second call (the first compiles). Peak memory: XLA's compiled memory
 analysis (temp + argument + output bytes, MB), robust on CPU and GPU. `--quick` (one small scene,
-40 steps: three compilations dominate) finishes in about a minute on 2 CPU cores; the default
+40 steps: three compilations dominate) finishes in 1-2 minutes on 2 CPU cores; the default
 grid (3 particle counts, up to 800 steps) takes tens of minutes on a CPU.
 `--json` prints one JSON list of rows (keys n_particles, n_steps, forward_s, jacfwd_s,
 reverse_s, forward_peak_mb, jacfwd_peak_mb, reverse_peak_mb) instead of the table.

@@ -15,7 +15,7 @@ No measured curve ships with the project: digitise Fig. 8 of Tan et al. 2024 (th
 the original figure of Yang et al. 2022 as described in calibration/data/README.md and pass the
 file with --curve. Loading: the lab test was quasi-static (~4 MPa/min); the simulation uses the
 paper's 0.2 m/s platen (--platen-speed), which is dynamic for SPH but the paper's choice. Runtime:
-dx 2 mm (~1,250 particles) and ~14,000 steps per run; each forward-mode iteration costs ~5 runs:
+dx 2 mm (~1,250 particles) and ~13,000 steps per run; a forward-mode iteration costs ~40 runs:
 a GPU job, or hours on a laptop CPU (docs/calibration.md, multi-fidelity note).
 """
 
