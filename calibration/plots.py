@@ -13,26 +13,20 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from rocksph_jax.io import atomic_path
+from rocksph_jax.plotting import new_figure, save_figure
 
 __all__ = ["plot_fit_curve", "plot_loss_history", "plot_parameter_traces", "plot_sensitivity",
            "plot_all"]
 
 
 def _figure(w: float, h: float) -> Figure:
-    fig = Figure(figsize=(w, h))
-    FigureCanvasAgg(fig)
-    return fig
+    return new_figure(w, h)
 
 
 def _save(fig: Figure, path: str | os.PathLike, dpi: int = 130) -> Path:
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=path.suffix.lstrip(".").lower() or "png", dpi=dpi)
-    return path
+    return save_figure(fig, path, dpi)
 
 
 def plot_fit_curve(path: str | os.PathLike, measured: tuple[np.ndarray, np.ndarray],

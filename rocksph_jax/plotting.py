@@ -168,6 +168,11 @@ def _save(fig: Figure, path: str | os.PathLike, dpi: int = 150) -> Path:
     return path
 
 
+# public names for other packages' figures (calibration/plots.py)
+new_figure = _new_figure
+save_figure = _save
+
+
 def _title(snapshot: Mapping[str, Any]) -> str:
     return f"step {int(snapshot['step'])}, t = {float(snapshot['time_s']) * 1e3:.4g} ms"
 
