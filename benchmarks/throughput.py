@@ -8,6 +8,12 @@ Rows: model, n_particles, dtype, n_steps, wall_s, particle_steps_per_s, compile_
 Models: "elastic" (plasticity, damage, friction off; intact specimen) and "mixed" (the default
 case: DP + GK + friction + artificial stress + XSPH, 45 deg flaw). Specimen 50 x 100 mm,
 dx 2 / 1 / 0.5 mm.
+
+    python benchmarks/throughput.py --pieces [--quick]   # the cost of each physics piece
+
+runs the 45 deg case with the pieces added one at a time: "elastic45" (all failure physics,
+friction, artificial stress and XSPH off), then +DP, +GK, +friction, +AS, +XSPH (= the full
+default model), and adds `cost_vs_elastic` to each row.
 """
 
 from __future__ import annotations
@@ -23,6 +29,18 @@ MODELS = {
     "elastic": ["model.plasticity=false", "model.damage=false", "model.friction=false", "flaws=[]"],
     "mixed": [],
 }
+# "Model only what a scene requires": the 45 deg case with physics pieces added one at a time
+# (each row's compiled step holds only the pieces switched on; tests/test_model_pruning.py).
+_OFF = ["model.plasticity=false", "model.damage=false", "model.friction=false",
+        "model.artificial_stress=false", "model.xsph=false"]
+PIECES = {
+    "elastic45": _OFF,
+    "+DP": _OFF[1:],
+    "+GK": _OFF[2:],
+    "+friction": _OFF[3:],
+    "+AS": _OFF[4:],
+    "+XSPH": [],
+}
 
 
 def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int) -> dict:
@@ -32,7 +50,7 @@ def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int) -> dict:
         f"specimen.dx_mm={dx_mm}",
         f'numerics.dtype="{dtype}"',
         "numerics.record_every=20",
-        *MODELS[model_name],
+        *{**MODELS, **PIECES}[model_name],
     ]
     s = build(load_case(None, sets))
     st = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
@@ -70,27 +88,38 @@ def main(argv=None) -> int:
         help="dtypes to run (default float32)",
     )
     ap.add_argument("--models", default="elastic,mixed")
+    ap.add_argument(
+        "--pieces",
+        action="store_true",
+        help="cost of each physics piece: the 45 deg case, elastic then +DP +GK +friction "
+        "+AS +XSPH (cumulative), at dx 1 mm (N ~5,000)",
+    )
     args = ap.parse_args(argv)
     dtypes = args.dtype or ["float32"]
     if "float64" in dtypes:
         jax.config.update("jax_enable_x64", True)
     sizes = [(2.0, 400), (1.0, 200)] if args.quick else [(2.0, 1000), (1.0, 500), (0.5, 200)]
-    rows = [
-        measure(m, dx, dt, n) for m in args.models.split(",") for dt in dtypes for dx, n in sizes
-    ]
+    models = args.models.split(",")
+    if args.pieces:
+        models, sizes = list(PIECES), [(1.0, 200 if args.quick else 1000)]
+    rows = [measure(m, dx, dt, n) for m in models for dt in dtypes for dx, n in sizes]
+    if args.pieces:  # step cost of each cumulative model relative to the elastic one
+        for r in rows:
+            r["cost_vs_elastic"] = rows[0]["particle_steps_per_s"] / r["particle_steps_per_s"]
     if args.json:
         print(json.dumps(rows))
         return 0
     print(f"device: {rows[0]['device']}, jax {jax.__version__}")
     print(
         f"{'model':8} {'dtype':8} {'N':>7} {'steps':>6} {'wall s':>8} {'p-steps/s':>11} "
-        f"{'compile s':>9} {'K':>3}"
+        f"{'compile s':>9} {'K':>3}" + (" cost/elastic" if args.pieces else "")
     )
     for r in rows:
         print(
             f"{r['model']:8} {r['dtype']:8} {r['n_particles']:7d} {r['n_steps']:6d} "
             f"{r['wall_s']:8.3f} {r['particle_steps_per_s']:11.3e} {r['compile_s']:9.2f} "
             f"{r['neighbour_capacity']:3d}"
+            + (f" {r['cost_vs_elastic']:12.2f}" if args.pieces else "")
         )
     by = {(r["model"], r["n_particles"], r["dtype"]): r for r in rows}
     for (m, n, dt), r in by.items():

@@ -297,10 +297,20 @@ def specimen_from_case(case: Mapping[str, Any]) -> Specimen:
     return Specimen.from_mm(s["width_mm"], s["height_mm"], s["dx_mm"], flaws)
 
 
+# Headroom of the automatic neighbour capacity over the square lattice's count: compression and
+# crushing crowd particles a little; more than that is caught by the overflow flag and the
+# runner's retry with a grown capacity (runner.grow_capacity), never dropped. The pair passes
+# cost in proportion to K, so the headroom is a speed setting (docs/performance.md).
+NEIGHBOUR_HEADROOM = 1.25
+
+
 def auto_neighbour_capacity(model: Model) -> int:
-    """1.5 x the lattice neighbour count within the list radius (2h + skin), a multiple of 4."""
-    k = math.ceil(1.5 * math.pi * (model.cutoff_m / model.dx_m) ** 2)
-    return 4 * math.ceil(k / 4)
+    """1.25 x the square lattice's neighbour count within the list radius (2h + skin), rounded
+    up to a multiple of 4 (32 at the default h = 1.3 dx, skin 0.3 dx: 24 lattice neighbours)."""
+    r = model.cutoff_m / model.dx_m
+    n = math.floor(r)
+    count = sum(1 for i in range(-n, n + 1) for j in range(-n, n + 1) if 0 < i * i + j * j <= r * r)
+    return 4 * math.ceil(NEIGHBOUR_HEADROOM * count / 4)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

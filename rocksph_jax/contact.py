@@ -41,6 +41,7 @@ import jax
 import jax.numpy as jnp
 
 from rocksph_jax import kernels, smooth
+from rocksph_jax.gather import take
 from rocksph_jax.loading import platen_displacement, platen_velocity
 from rocksph_jax.state import YY, Model, Params
 
@@ -131,9 +132,7 @@ def platen_forces(
         fx = fx + ft_bot + ft_top
         top_t, bottom_t = top_t - jnp.sum(ft_top), bottom_t - jnp.sum(ft_bot)
     force = jnp.stack([fx, (fn_bot + gn_bot) - (fn_top + gn_top)], axis=-1)
-    return PlatenForces(
-        force, jnp.sum(fn_top + gn_top), jnp.sum(fn_bot + gn_bot), top_t, bottom_t
-    )
+    return PlatenForces(force, jnp.sum(fn_top + gn_top), jnp.sum(fn_bot + gn_bot), top_t, bottom_t)
 
 
 @jax.tree_util.register_dataclass
@@ -144,20 +143,23 @@ class Ghosts:
 
     The table has one row per particle of `rows` (M,): the band of particles near the platens
     (`ghost_band`), or, with rows = None, every particle (M = N, the reference path).
-    idx (M, K+1); rij (M, K+1, 2) = x_i - x_ghost (m); r (M, K+1) safe norm; w (M, K+1) and
-    gw (M, K+1, 2) kernel and grad_i W already multiplied by the pair's contact gate (0 on
-    padded, out-of-contact and out-of-range slots); wall_vy (M,) the y velocity of i's platen
-    (m/s); top (M,) bool, i's platen is the top one; gate (M,) i's contact gate in [0, 1].
+    idx (M, K+1); rx, ry (M, K+1) = x_i - x_ghost (m); r (M, K+1) safe norm; w and gx, gy
+    (M, K+1) kernel and grad_i W already multiplied by the pair's contact gate (0 on padded,
+    out-of-contact and out-of-range slots; `rij` / `gw` give stacked (M, K+1, 2) views);
+    wall_vy (M,) the y velocity of i's platen (m/s); top (M,) bool, i's platen is the top one;
+    gate (M,) i's contact gate in [0, 1].
     back (N,) int: each particle's row in the table, M (a zero row, see `to_particles`) for the
     particles outside the band; overflow () bool: the band had more than M particles (None
     without a band).
     """
 
     idx: jax.Array
-    rij: jax.Array
+    rx: jax.Array
+    ry: jax.Array
     r: jax.Array
     w: jax.Array
-    gw: jax.Array
+    gx: jax.Array
+    gy: jax.Array
     wall_vy: jax.Array
     top: jax.Array
     gate: jax.Array
@@ -165,9 +167,17 @@ class Ghosts:
     back: jax.Array | None = None
     overflow: jax.Array | None = None
 
+    @property
+    def rij(self) -> jax.Array:
+        return jnp.stack([self.rx, self.ry], axis=-1)
+
+    @property
+    def gw(self) -> jax.Array:
+        return jnp.stack([self.gx, self.gy], axis=-1)
+
     def at_rows(self, a: jax.Array) -> jax.Array:
         """The per-particle array a (N, ...) at the ghost rows (M, ...)."""
-        return a if self.rows is None else a[self.rows]
+        return a if self.rows is None else take(a, self.rows)
 
     def to_particles(self, a: jax.Array) -> jax.Array:
         """Per-row results a (M, ...) back to the particles (N, ...), zero outside the band
@@ -175,7 +185,7 @@ class Ghosts:
         if self.back is None:
             return a
         ext = jnp.concatenate([a, jnp.zeros((1,) + a.shape[1:], a.dtype)], axis=0)
-        return ext[self.back]
+        return take(ext, self.back)
 
 
 # A particle whose centre is farther than 2h + this fraction of dx from both planes has no
@@ -248,14 +258,15 @@ def ghost_pairs(
     u: jax.Array,
     idx: jax.Array,
     mask: jax.Array,
-    rij: jax.Array,
+    rx: jax.Array,
     sigma: jax.Array,
     time_s: jax.Array,
     band: bool = False,
 ) -> Ghosts:
     """Ghost geometry and contact gates for the step (see the module docstring).
 
-    idx, mask (N, K) the neighbour table, rij (N, K, 2) the real pair vectors, sigma (N, 4) the
+    idx, mask (N, K) the neighbour table, rx (N, K) the x components of the real pair vectors
+    x_i - x_j (the mirror keeps them; `physics.Pairs.rx`), sigma (N, 4) the
     stress at the start of the step (decides compressive contact), time_s the current time.
     With `band`, only the M = `ghost_band_capacity` particles nearest the platens get a ghost
     row (selected here, every step, from the current gaps; `Ghosts.overflow` when more are
@@ -269,16 +280,16 @@ def ghost_pairs(
     rows = back = overflow = None
     if band:
         rows, back, overflow = _band(model, g_bot, g_top, ghost_band_capacity(model))
-        idx, mask, rij, sigma = idx[rows], mask[rows], rij[rows], sigma[rows]
+        idx, mask, rx, sigma = idx[rows], mask[rows], rx[rows], take(sigma, rows)
         self_idx = rows
-        gb_i, gt_i = g_bot[rows], g_top[rows]
+        gb_i, gt_i = take(g_bot, rows), take(g_top, rows)
     else:
         self_idx = jnp.arange(n, dtype=idx.dtype)
         gb_i, gt_i = g_bot, g_top
     m = idx.shape[0]
     top = gt_i < gb_i
     g_i = jnp.where(top, gt_i, gb_i)
-    g_j = jnp.where(top[:, None], g_top[idx], g_bot[idx])  # j's gap to i's platen
+    g_j = jnp.where(top[:, None], take(g_top, idx), take(g_bot, idx))  # j's gap to i's platen
     side = jnp.where(top, -1.0, 1.0).astype(dtype)  # sign of (x_i - x_ghost)_y
 
     # contact gate of each particle: compressive normal stress, inside the plane, and the
@@ -296,21 +307,21 @@ def ghost_pairs(
         # a neighbour j outside the band is beyond 2h of the plane: its pairs are out of range
         # whatever its gate, so gate 0 (the zero row) gives the same weights
         gate_all = jnp.concatenate([gate, jnp.zeros((1,), gate.dtype)])
-        gate_nb = gate_all[back[idx]]
+        gate_nb = take(gate_all, back[idx])
     else:
-        gate_nb = gate[idx]
+        gate_nb = take(gate, idx)
     idx_g = jnp.concatenate([idx, self_idx[:, None].astype(idx.dtype)], axis=1)
     gate_j = jnp.concatenate([jnp.where(mask, gate_nb, 0.0), gate[:, None]], axis=1)
     pair_gate = gate[:, None] * gate_j  # (M, K+1)
     gsum = jnp.concatenate([g_i[:, None] + g_j, 2.0 * g_i[:, None]], axis=1)
-    rx = jnp.concatenate([rij[..., 0], jnp.zeros((m, 1), dtype)], axis=1)
-    rg = jnp.stack([rx, side[:, None] * gsum], axis=-1)
+    rx = jnp.concatenate([rx, jnp.zeros((m, 1), dtype)], axis=1)
+    ry = side[:, None] * gsum
     r2 = rx * rx + gsum * gsum
     ok = (pair_gate > 0) & (gsum > 0) & (r2 < 4.0 * h * h)
     # double where: inactive slots never reach sqrt or a division
     r = jnp.sqrt(jnp.where(ok, r2, h * h))
     w = jnp.where(ok, pair_gate * kernels.w(r, h), 0.0)
-    gw = jnp.where(ok[..., None], pair_gate[..., None] * kernels.grad_w(rg, r, h), 0.0)
+    f = jnp.where(ok, pair_gate * kernels.dw_dr(r, h) / r, 0.0)
     speed = platen_velocity(time_s, params.platen_speed_m_s, params.ramp_time_s)
     wall_vy = jnp.where(top, -speed, jnp.zeros_like(speed)).astype(dtype)
-    return Ghosts(idx_g, rg, r, w, gw, wall_vy, top, gate, rows, back, overflow)
+    return Ghosts(idx_g, rx, ry, r, w, f * rx, f * ry, wall_vy, top, gate, rows, back, overflow)

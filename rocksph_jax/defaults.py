@@ -203,7 +203,7 @@ DEFAULTS: dict[str, dict[str, Key]] = {
         "record_every": Key(20, "steps", "Curve sample spacing: ~1,300 points per default run.",
                             lo=1),
         "neighbour_capacity": Key(
-            0, "", "0 = automatic: 1.5 x the lattice count within 2h + skin, multiple of 4.",
+            0, "", "0 = automatic: 1.25 x the lattice count within 2h + skin, multiple of 4.",
             lo=4, also=(0,),
         ),
         "av_alpha": Key(1.0, "1", "Monaghan artificial viscosity alpha (~1).", lo=0.0),

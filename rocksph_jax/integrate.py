@@ -86,7 +86,7 @@ def _ghosts(model: Model, params: Params, X0, u, nbrs, pairs, sigma, time_s):
     if not _uses_ghosts(model):
         return None
     return contact.ghost_pairs(
-        model, params, X0, u, nbrs.idx, nbrs.mask, pairs.rij, sigma, time_s, model.ghost_band
+        model, params, X0, u, nbrs.idx, nbrs.mask, pairs.rx, sigma, time_s, model.ghost_band
     )
 
 

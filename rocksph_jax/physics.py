@@ -21,7 +21,8 @@ import jax
 import jax.numpy as jnp
 
 from rocksph_jax import kernels
-from rocksph_jax.contact import Ghosts, mirror_vector
+from rocksph_jax.contact import Ghosts
+from rocksph_jax.gather import take
 from rocksph_jax.neighbours import NeighbourList
 from rocksph_jax.state import XX, XY, YY, Model, Params
 
@@ -43,33 +44,72 @@ ART_STRESS_EXPONENT = 4
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Pairs:
-    """Per-pair geometry. idx, mask (N, K); rij (N, K, 2) = x_i - x_j (m); r (N, K) safe norm;
-    w (N, K) kernel (1/m^2), zero on padded slots; gw (N, K, 2) grad_i W (1/m^3), zero there."""
+    """Per-pair geometry, one (N, K) array per component (structure of arrays: XLA:CPU reads
+    and fuses contiguous (N, K) planes, not interleaved (N, K, 2) ones; docs/performance.md).
+    idx, mask (N, K); rx, ry = x_i - x_j (m); r safe norm (m); w kernel (1/m^2) and gx, gy =
+    grad_i W (1/m^3), all zero on padded slots. `rij` / `gw` give the stacked (N, K, 2) views."""
 
     idx: jax.Array
     mask: jax.Array
-    rij: jax.Array
+    rx: jax.Array
+    ry: jax.Array
     r: jax.Array
     w: jax.Array
-    gw: jax.Array
+    gx: jax.Array
+    gy: jax.Array
+
+    @property
+    def rij(self) -> jax.Array:
+        return jnp.stack([self.rx, self.ry], axis=-1)
+
+    @property
+    def gw(self) -> jax.Array:
+        return jnp.stack([self.gx, self.gy], axis=-1)
 
 
-def _gather(a: jax.Array, idx: jax.Array) -> jax.Array:
-    return a[idx]
+def _columns(a: jax.Array, idx: jax.Array) -> list[jax.Array]:
+    """Each column of the per-particle a (N, F) gathered at idx: F arrays of idx.shape."""
+    return [take(a[:, c], idx) for c in range(a.shape[1])]
+
+
+def _ghost_v(v: jax.Array, ghosts: Ghosts) -> tuple[jax.Array, jax.Array]:
+    """Mirrored velocity components (M, K+1) at the ghost slots (`contact.mirror_vector`)."""
+    vx, vy = _columns(v, ghosts.idx)
+    return vx, 2.0 * ghosts.wall_vy[:, None] - vy
 
 
 @jax.named_call
 def pair_geometry(model: Model, X0: jax.Array, u: jax.Array, nbrs: NeighbourList) -> Pairs:
     h = model.h_m
     idx, mask = nbrs.idx, nbrs.mask
-    rij = (X0[:, None, :] - X0[idx]) + (u[:, None, :] - u[idx])
-    r2 = jnp.sum(rij * rij, axis=-1)
+    x0x, x0y = _columns(X0, idx)
+    ux, uy = _columns(u, idx)
+    rx = (X0[:, 0:1] - x0x) + (u[:, 0:1] - ux)
+    ry = (X0[:, 1:2] - x0y) + (u[:, 1:2] - uy)
+    r2 = rx * rx + ry * ry
     ok = mask & (r2 > 0)
     # double where: padded slots (r = 0) never reach sqrt or a division
     r = jnp.sqrt(jnp.where(ok, r2, h * h))
     w = jnp.where(ok, kernels.w(r, h), 0.0)
-    gw = jnp.where(ok[..., None], kernels.grad_w(rij, r, h), 0.0)
-    return Pairs(idx, ok, rij, r, w, gw)
+    f = jnp.where(ok, kernels.dw_dr(r, h) / r, 0.0)
+    return Pairs(idx, ok, rx, ry, r, w, f * rx, f * ry)
+
+
+def _sum_k(a: jax.Array) -> jax.Array:
+    return jnp.sum(a, axis=1)
+
+
+def _grad_and_b(vol, v, idx, rx, ry, gx, gy, vxi, vyi, wall_vy=None):
+    """Pair sums of the velocity gradient and of the correction matrix B, 8 arrays (N,)."""
+    vx, vy = _columns(v, idx)
+    if wall_vy is not None:
+        vy = 2.0 * wall_vy[:, None] - vy
+    vol_j = take(vol, idx)
+    ax, ay = vol_j * gx, vol_j * gy
+    dvx, dvy = vx - vxi[:, None], vy - vyi[:, None]
+    grad = [_sum_k(dvx * ax), _sum_k(dvx * ay), _sum_k(dvy * ax), _sum_k(dvy * ay)]
+    b = [-_sum_k(rx * ax), -_sum_k(rx * ay), -_sum_k(ry * ax), -_sum_k(ry * ay)]
+    return grad, b
 
 
 @jax.named_call
@@ -92,32 +132,38 @@ def velocity_gradient(
     about the platen velocity), so the platen motion enters the strain rate of its contact rows.
     """
     vol = mass / rho
-    vol_j = vol[pairs.idx]  # (N, K)
-    dv = v[pairs.idx] - v[:, None, :]  # (N, K, 2)
-    grad = jnp.einsum("nk,nka,nkb->nab", vol_j, dv, pairs.gw)
+    p = pairs
+    grad, B = _grad_and_b(vol, v, p.idx, p.rx, p.ry, p.gx, p.gy, v[:, 0], v[:, 1])
     if ghosts is not None:
-        vol_g = vol[ghosts.idx]
-        dvg = mirror_vector(v[ghosts.idx], ghosts.wall_vy) - ghosts.at_rows(v)[:, None, :]
-        grad_g = jnp.einsum("nk,nka,nkb->nab", vol_g, dvg, ghosts.gw)
-        grad = grad + ghosts.to_particles(grad_g)
+        g = ghosts
+        vi = g.at_rows(v)
+        grad_g, B_g = _grad_and_b(vol, v, g.idx, g.rx, g.ry, g.gx, g.gy, vi[:, 0], vi[:, 1],
+                                  g.wall_vy)
+        grad = [a + g.to_particles(b) for a, b in zip(grad, grad_g, strict=True)]
+        B = [a + g.to_particles(b) for a, b in zip(B, B_g, strict=True)]
+    gxx, gxy, gyx, gyy = grad
     if not corrected:
-        return grad
-    B = jnp.einsum("nk,nka,nkb->nab", vol_j, -pairs.rij, pairs.gw)
-    if ghosts is not None:
-        B_g = jnp.einsum("nk,nka,nkb->nab", vol_g, -ghosts.rij, ghosts.gw)
-        B = B + ghosts.to_particles(B_g)
-    det = B[:, 0, 0] * B[:, 1, 1] - B[:, 0, 1] * B[:, 1, 0]
+        return jnp.stack([jnp.stack([gxx, gxy], -1), jnp.stack([gyx, gyy], -1)], -2)
+    bxx, bxy, byx, byy = B
+    det = bxx * byy - bxy * byx
     ok = jnp.abs(det) > 0.05  # isolated or nearly collinear neighbourhoods: plain SPH
     inv_det = 1.0 / jnp.where(ok, det, 1.0)
-    Binv = (
-        jnp.stack(
-            [jnp.stack([B[:, 1, 1], -B[:, 0, 1]], -1), jnp.stack([-B[:, 1, 0], B[:, 0, 0]], -1)], -2
-        )
-        * inv_det[:, None, None]
-    )
-    eye = jnp.eye(2, dtype=grad.dtype)
-    Binv = jnp.where(ok[:, None, None], Binv, eye)
-    return jnp.einsum("nac,ncb->nab", grad, Binv)
+    one, zero = jnp.ones_like(det), jnp.zeros_like(det)
+    ixx = jnp.where(ok, byy * inv_det, one)
+    ixy = jnp.where(ok, -bxy * inv_det, zero)
+    iyx = jnp.where(ok, -byx * inv_det, zero)
+    iyy = jnp.where(ok, bxx * inv_det, one)
+    # grad @ B^-1, unrolled
+    out = [gxx * ixx + gxy * iyx, gxx * ixy + gxy * iyy, gyx * ixx + gyy * iyx,
+           gyx * ixy + gyy * iyy]
+    return jnp.stack([jnp.stack(out[:2], -1), jnp.stack(out[2:], -1)], -2)
+
+
+def _rate_sum(mass, v, idx, gx, gy, vxi, vyi, wall_vy=None):
+    vx, vy = _columns(v, idx)
+    if wall_vy is not None:
+        vy = 2.0 * wall_vy[:, None] - vy
+    return _sum_k(take(mass, idx) * ((vxi[:, None] - vx) * gx + (vyi[:, None] - vy) * gy))
 
 
 @jax.named_call
@@ -126,12 +172,14 @@ def density_rate(
 ) -> jax.Array:
     """Continuity: drho_i/dt = sum_j m_j (v_i - v_j) . grad_i W_ij; (N,) kg/m^3/s (plus the
     mirror images with `ghosts`)."""
-    dv = v[:, None, :] - v[pairs.idx]
-    rate = jnp.sum(mass[pairs.idx] * jnp.sum(dv * pairs.gw, axis=-1), axis=1)
+    p = pairs
+    rate = _rate_sum(mass, v, p.idx, p.gx, p.gy, v[:, 0], v[:, 1])
     if ghosts is not None:
-        dvg = ghosts.at_rows(v)[:, None, :] - mirror_vector(v[ghosts.idx], ghosts.wall_vy)
-        rate_g = jnp.sum(mass[ghosts.idx] * jnp.sum(dvg * ghosts.gw, axis=-1), axis=1)
-        rate = rate + ghosts.to_particles(rate_g)
+        g = ghosts
+        vi = g.at_rows(v)
+        rate = rate + g.to_particles(
+            _rate_sum(mass, v, g.idx, g.gx, g.gy, vi[:, 0], vi[:, 1], g.wall_vy)
+        )
     return rate
 
 
@@ -166,34 +214,24 @@ def artificial_stress_tensor(sigma: jax.Array, rho: jax.Array, eps: jax.Array) -
     return jnp.stack([rxx, ryy, rxy], axis=-1) * scale[:, None]
 
 
-def _pair_stress(sig_over_rho2: jax.Array, idx: jax.Array) -> jax.Array:
-    """S_ij = sigma_i/rho_i^2 + sigma_j/rho_j^2 for (N, 3) in-plane components -> (N, K, 3)."""
-    return sig_over_rho2[:, None, :] + sig_over_rho2[idx]
-
-
-def _contract(s3: jax.Array, gw: jax.Array) -> jax.Array:
-    """(S . gw)_a for symmetric S given as (..., 3) = (xx, yy, xy)."""
-    fx = s3[..., 0] * gw[..., 0] + s3[..., 2] * gw[..., 1]
-    fy = s3[..., 2] * gw[..., 0] + s3[..., 1] * gw[..., 1]
-    return jnp.stack([fx, fy], axis=-1)
-
-
-def _pair_force(model, params, S, Ri, Rj, w, gw, vij, rij, r, rho_i, rho_j):
-    """Per-pair momentum term (N, M, 2) without the m_j factor: stress S (N, M, 3) =
-    sigma_i/rho_i^2 + sigma_j/rho_j^2, artificial stress Ri (N, 3) and Rj (N, M, 3) (or None),
-    and Monaghan viscosity on approaching pairs."""
-    if Ri is not None:
+def _pair_force(model, params, s_i, s_j, R_i, R_j, w, gx, gy, vx, vy, rx, ry, r, rho_i, rho_j):
+    """Per-pair momentum term (fx, fy), each (M, K), without the m_j factor: stress
+    S = sigma_i/rho_i^2 + sigma_j/rho_j^2 from s_i (3 arrays (M,): xx, yy, xy) and s_j (3 arrays
+    (M, K)), artificial stress R_i, R_j likewise (or None), and Monaghan viscosity on
+    approaching pairs (vx, vy = v_i - v_j)."""
+    sxx, syy, sxy = (a[:, None] + b for a, b in zip(s_i, s_j, strict=True))
+    if R_i is not None:
         w_dx = kernels.w(jnp.asarray(model.dx_m, rho_i.dtype), model.h_m)
         f = (w / w_dx) ** ART_STRESS_EXPONENT
-        S = S + f[..., None] * (Ri[:, None, :] + Rj)
-    force = _contract(S, gw)
+        sxx, syy, sxy = (s + f * (a[:, None] + b)
+                         for s, a, b in zip((sxx, syy, sxy), R_i, R_j, strict=True))
     h = model.h_m
-    vr = jnp.sum(vij * rij, axis=-1)
+    vr = vx * rx + vy * ry
     phi = h * jnp.minimum(vr, 0.0) / (r * r + AV_ETA2 * h * h)
     rho_bar = 0.5 * (rho_i[:, None] + rho_j)
     c = params.p_wave_speed_m_s
     pi_ij = (-params.av_alpha * c * phi + params.av_beta * phi * phi) / rho_bar
-    return force - pi_ij[..., None] * gw
+    return (sxx - pi_ij) * gx + sxy * gy, sxy * gx + (syy - pi_ij) * gy
 
 
 def _stress_terms(model: Model, params: Params, rho: jax.Array, sigma_eff: jax.Array):
@@ -202,6 +240,11 @@ def _stress_terms(model: Model, params: Params, rho: jax.Array, sigma_eff: jax.A
     if model.artificial_stress:
         R = artificial_stress_tensor(sigma_eff, rho, params.artificial_stress_eps)
     return s_over, R
+
+
+def _mass_sum(mass, idx, fx, fy) -> jax.Array:
+    m_j = take(mass, idx)
+    return jnp.stack([_sum_k(m_j * fx), _sum_k(m_j * fy)], axis=-1)
 
 
 @jax.named_call
@@ -215,15 +258,18 @@ def acceleration(
     sigma_eff: jax.Array,
 ) -> jax.Array:
     """Internal acceleration (N, 2), m/s^2 (eq. 15), without contact forces."""
-    idx = pairs.idx
+    p = pairs
     s_over, R = _stress_terms(model, params, rho, sigma_eff)
-    S = _pair_stress(s_over, idx)  # (N, K, 3)
-    Rj = None if R is None else R[idx]
-    vij = v[:, None, :] - v[idx]
-    force = _pair_force(
-        model, params, S, R, Rj, pairs.w, pairs.gw, vij, pairs.rij, pairs.r, rho, rho[idx]
+    s_i = [s_over[:, c] for c in range(3)]
+    R_i = R_j = None
+    if R is not None:
+        R_i, R_j = [R[:, c] for c in range(3)], _columns(R, p.idx)
+    vx, vy = _columns(v, p.idx)
+    fx, fy = _pair_force(
+        model, params, s_i, _columns(s_over, p.idx), R_i, R_j, p.w, p.gx, p.gy,
+        v[:, 0:1] - vx, v[:, 1:2] - vy, p.rx, p.ry, p.r, rho, take(rho, p.idx),
     )
-    return jnp.sum(mass[idx][..., None] * force, axis=1)
+    return _mass_sum(mass, p.idx, fx, fy)
 
 
 @jax.named_call
@@ -240,15 +286,23 @@ def ghost_acceleration(
     of itself across its platen: the same pair terms as `acceleration`, with mirrored stress
     (xy sign flipped) and velocity. Times the mass it is the platen force on the particle.
     Computed on the ghost rows only (the band near the platens), zero elsewhere."""
-    idx, rows = ghosts.idx, ghosts.at_rows
+    g, rows = ghosts, ghosts.at_rows
     s_over, R = _stress_terms(model, params, rho, sigma_eff)
-    flip = jnp.asarray([1.0, 1.0, -1.0], rho.dtype)  # (xx, yy, xy): xy flips in the mirror
-    S = rows(s_over)[:, None, :] + s_over[idx] * flip
-    Ri, Rj = (None, None) if R is None else (rows(R), R[idx] * flip)
-    vij = rows(v)[:, None, :] - mirror_vector(v[idx], ghosts.wall_vy)
-    g = ghosts
-    force = _pair_force(model, params, S, Ri, Rj, g.w, g.gw, vij, g.rij, g.r, rows(rho), rho[idx])
-    return ghosts.to_particles(jnp.sum(mass[idx][..., None] * force, axis=1))
+    s_i = [rows(s_over[:, c]) for c in range(3)]
+    sxx, syy, sxy = _columns(s_over, g.idx)
+    s_j = [sxx, syy, -sxy]  # the xy component flips in the mirror
+    R_i = R_j = None
+    if R is not None:
+        R_i = [rows(R[:, c]) for c in range(3)]
+        rxx, ryy, rxy = _columns(R, g.idx)
+        R_j = [rxx, ryy, -rxy]
+    vx, vy = _ghost_v(v, g)
+    vi = rows(v)
+    fx, fy = _pair_force(
+        model, params, s_i, s_j, R_i, R_j, g.w, g.gx, g.gy, vi[:, 0:1] - vx, vi[:, 1:2] - vy,
+        g.rx, g.ry, g.r, rows(rho), take(rho, g.idx),
+    )
+    return g.to_particles(_mass_sum(mass, g.idx, fx, fy))
 
 
 @jax.named_call
@@ -262,14 +316,13 @@ def xsph_correction(
 ) -> jax.Array:
     """XSPH velocity correction (N, 2): -eps sum_j (m_j / rho_ij) (v_i - v_j) W_ij (plus the
     mirror images with `ghosts`)."""
-    idx = pairs.idx
-    rho_bar = 0.5 * (rho[:, None] + rho[idx])
-    vij = v[:, None, :] - v[idx]
-    dv = jnp.sum((mass[idx] / rho_bar * pairs.w)[..., None] * vij, axis=1)
+
+    def sums(idx, w, vxj, vyj, vi, rho_i):
+        a = take(mass, idx) / (0.5 * (rho_i[:, None] + take(rho, idx))) * w
+        return jnp.stack([_sum_k(a * (vi[:, 0:1] - vxj)), _sum_k(a * (vi[:, 1:2] - vyj))], -1)
+
+    dv = sums(pairs.idx, pairs.w, *_columns(v, pairs.idx), v, rho)
     if ghosts is not None:
-        gi = ghosts.idx
-        rho_g = 0.5 * (ghosts.at_rows(rho)[:, None] + rho[gi])
-        vig = ghosts.at_rows(v)[:, None, :] - mirror_vector(v[gi], ghosts.wall_vy)
-        dv_g = jnp.sum((mass[gi] / rho_g * ghosts.w)[..., None] * vig, axis=1)
-        dv = dv + ghosts.to_particles(dv_g)
+        g = ghosts
+        dv = dv + g.to_particles(sums(g.idx, g.w, *_ghost_v(v, g), g.at_rows(v), g.at_rows(rho)))
     return -eps * dv

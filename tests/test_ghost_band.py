@@ -72,7 +72,7 @@ def test_band_holds_every_particle_with_a_ghost_pair():
     @jax.jit
     def both(st, t):
         pairs = physics.pair_geometry(model, st.X0, st.u, st.nbrs)
-        args = (model, s.params, st.X0, st.u, st.nbrs.idx, st.nbrs.mask, pairs.rij, st.sigma, t)
+        args = (model, s.params, st.X0, st.u, st.nbrs.idx, st.nbrs.mask, pairs.rx, st.sigma, t)
         return contact.ghost_pairs(*args, band=False), contact.ghost_pairs(*args, band=True)
 
     full, band = both(st, t)
