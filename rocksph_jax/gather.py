@@ -8,7 +8,8 @@ curve Jacobian was 20-40x the forward run, mostly in those gathers.
 
 `take(a, idx)` is one linear primitive with its own rules:
 
-* lowering: one 1-D gather per column of `a`, stacked (XLA fuses the stack into the consumer);
+* lowering: one 1-D gather per column of `a`, stacked (XLA fuses the stack into the consumer),
+  each from a materialised copy of the column (`_materialised`);
 * batching: the batch axis is folded into the particle axis (`a` (B, N, F) -> (B N, F), `idx`
   offset by b N), so a batch of tangents or of runs is again one 1-D gather per column;
 * JVP: `take(a_dot, idx)` (linear); transpose: scatter-add of the cotangent (reverse mode).
@@ -23,7 +24,7 @@ import jax.numpy as jnp
 from jax.extend.core import Primitive
 from jax.interpreters import ad, batching, mlir
 
-__all__ = ["take"]
+__all__ = ["take", "materialise"]
 
 take_p = Primitive("rocksph_take")
 # batches up to this size with shared indices are gathered member by member (no index copy)
@@ -41,9 +42,27 @@ def take(a: jax.Array, idx: jax.Array) -> jax.Array:
     return take_p.bind(a, idx)
 
 
+def materialise(a: jax.Array) -> jax.Array:
+    """a (N, ...) unchanged in value, in its own buffer: per-particle results that the pair
+    passes broadcast over the K slots (the stress of particle i) are then computed once per
+    particle, not once per slot (see `_materialised`). Differentiable and batchable as `take`."""
+    return take(a, jnp.arange(a.shape[0], dtype=jnp.int32))
+
+
+def _materialised(col: jax.Array) -> jax.Array:
+    """col (N,) written to its own buffer by an identity scatter. XLA:CPU fuses an operand's
+    producer (the weakened stress, the artificial stress, their tangents) into the gather that
+    reads it and recomputes it for every one of the K slots: 30x the work of the producer.
+    Neither `optimization_barrier` (expanded before fusion on CPU) nor a `cond` stops that; a
+    scatter is a fusion root, so the producer runs once per particle (benchmarks in
+    docs/performance.md)."""
+    rows = jnp.arange(col.shape[0], dtype=jnp.int32)
+    return jnp.zeros_like(col).at[rows].set(col, unique_indices=True, indices_are_sorted=True)
+
+
 def _columns(a: jax.Array, idx: jax.Array) -> jax.Array:
     flat = a.reshape(a.shape[0], -1)
-    cols = [jnp.take(flat[:, c], idx, mode="clip") for c in range(flat.shape[1])]
+    cols = [jnp.take(_materialised(flat[:, c]), idx, mode="clip") for c in range(flat.shape[1])]
     return jnp.stack(cols, axis=-1).reshape(idx.shape + a.shape[1:])
 
 

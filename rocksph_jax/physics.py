@@ -22,7 +22,7 @@ import jax.numpy as jnp
 
 from rocksph_jax import kernels
 from rocksph_jax.contact import Ghosts
-from rocksph_jax.gather import take
+from rocksph_jax.gather import materialise, take
 from rocksph_jax.neighbours import NeighbourList
 from rocksph_jax.state import XX, XY, YY, Model, Params
 
@@ -235,10 +235,11 @@ def _pair_force(model, params, s_i, s_j, R_i, R_j, w, gx, gy, vx, vy, rx, ry, r,
 
 
 def _stress_terms(model: Model, params: Params, rho: jax.Array, sigma_eff: jax.Array):
-    s_over = sigma_eff[:, :3] / (rho * rho)[:, None]
+    """sigma/rho^2 and the artificial stress (N, 3) each, materialised once per particle."""
+    s_over = materialise(sigma_eff[:, :3] / (rho * rho)[:, None])
     R = None
     if model.artificial_stress:
-        R = artificial_stress_tensor(sigma_eff, rho, params.artificial_stress_eps)
+        R = materialise(artificial_stress_tensor(sigma_eff, rho, params.artificial_stress_eps))
     return s_over, R
 
 

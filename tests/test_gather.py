@@ -77,3 +77,14 @@ def test_bad_input():
         take(A, IDX.astype(jnp.float32))
     with pytest.raises(ValueError, match="leading particle axis"):
         take(jnp.float32(1.0), IDX)
+
+
+def test_materialise_is_the_identity_in_value_and_derivatives():
+    from rocksph_jax.gather import materialise
+
+    np.testing.assert_array_equal(jax.jit(materialise)(A), A)
+    f = lambda th: jnp.sum(jnp.sin(materialise(A * th)) ** 2)  # noqa: E731
+    g = lambda th: jnp.sum(jnp.sin(A * th) ** 2)  # noqa: E731
+    assert jax.grad(f)(0.7) == pytest.approx(float(jax.grad(g)(0.7)), rel=1e-13)
+    assert jax.jacfwd(f)(0.7) == pytest.approx(float(jax.jacfwd(g)(0.7)), rel=1e-13)
+    np.testing.assert_array_equal(jax.vmap(materialise)(jnp.stack([A, 2 * A])), [A, 2 * A])

@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 
 from rocksph_jax import smooth
+from rocksph_jax.gather import materialise
 from rocksph_jax.materials.drucker_prager import return_factors, switch_scale_pa, xi
 from rocksph_jax.materials.elastic import compose, deviator, invariants, jaumann_rate, safe_sqrt
 from rocksph_jax.materials.grady_kipp import damage_cbrt_rate, local_tensile_strain
@@ -93,6 +94,8 @@ def _plastic(
         dev_weight=w_s,
         mean_weight=w_p,
     )
+    # one buffer for the factors: XLA would otherwise recompute the return for each component
+    i1_new, r = materialise(jnp.stack([i1_new, r], axis=-1)).T
     sigma_new = compose(i1_new / 3.0, r[..., None] * s)
     return sigma_new, eps_p + xi(params.friction_angle_rad) * d_lambda
 
@@ -115,14 +118,14 @@ def constitutive_update(
     equation (= sigma_new without damage). Physics off in `model` is not traced. fail_mode: 1
     when D >= 0.5 first, 2 when eps_p >= 0.5 eps_t first (1 wins a tie); never overwritten.
     """
-    trial = sigma + dt * jaumann_rate(
-        sigma, grad_v, params.bulk_modulus_pa, params.shear_modulus_pa
+    trial = materialise(
+        sigma + dt * jaumann_rate(sigma, grad_v, params.bulk_modulus_pa, params.shear_modulus_pa)
     )
     damage = None
     if model.damage:
         rate = damage_cbrt_rate(local_tensile_strain(sigma, params), params, model.sharpness)
         damage_cbrt = jnp.minimum(damage_cbrt + dt * rate, 1.0)
-        damage = damage_cbrt**3
+        damage = materialise(damage_cbrt**3)
     if model.plasticity:
         sigma_new, eps_p_new = _plastic(model, params, trial, eps_p, damage)
     else:
