@@ -1,9 +1,9 @@
 """Speed vs accuracy on the 45 deg single-flaw case: one setting changed at a time.
 
     python benchmarks/speed_accuracy.py --quick   # coarse sweep, < 2 min on 2 cores
-    python benchmarks/speed_accuracy.py           # dx 2 / 1.4 / 1 / 0.7 / 0.5 mm and the rest
+    python benchmarks/speed_accuracy.py           # dx 2 / 1.25 / 1 / 0.625 / 0.5 mm and the rest
     python benchmarks/speed_accuracy.py --json    # one JSON list of rows
-    python benchmarks/speed_accuracy.py --plot docs/figures/pareto.png
+    python benchmarks/speed_accuracy.py --plot docs/figures/pareto.png --save rows.json
 
 For each run: wall time (compile excluded: a warm-up chunk of the same shape runs first), and the
 relative error of the pre-peak modulus, peak stress and peak strain against the reference run
@@ -28,7 +28,7 @@ BASE = ["loading.final_strain=0.005"]
 
 
 def _sweeps(quick: bool) -> list[tuple[str, str, list[str]]]:
-    dxs = [2.0, 1.4] if quick else [2.0, 1.4, 1.0, 0.7, 0.5]
+    dxs = [2.0, 1.25] if quick else [2.0, 1.25, 1.0, 0.625, 0.5]  # divisors of 50 and 100 mm
     coarse = "2.0" if quick else "1.0"
     rows = [("dx_mm", f"{d}", [f"specimen.dx_mm={d}"]) for d in dxs]
     speeds = [0.1, 0.5] if quick else [0.05, 0.1, 0.5, 1.0]
@@ -76,6 +76,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--plot", help="write the Pareto plot (error vs time) to this PNG")
+    ap.add_argument("--save", help="also write the rows as JSON to this file")
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)  # the dtype row needs it; float32 rows stay f32
     results = []
@@ -100,6 +101,9 @@ def main(argv=None) -> int:
             "peak_strain_err": abs(s["peak_strain"] / rs["peak_strain"] - 1),
             "crack_jaccard": _jaccard(r["failed_cells"], ref["failed_cells"]),
         })
+    if args.save:
+        with open(args.save, "w", encoding="utf-8") as fh:
+            json.dump(rows, fh, indent=1)
     if args.json:
         print(json.dumps(rows))
     else:

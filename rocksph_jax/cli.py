@@ -47,10 +47,27 @@ def _save_every(args) -> float | None:
     return args.save_every
 
 
-def _cmd_case(args) -> int:
+def _load_case(args) -> dict:
+    """The resolved case of CASE.toml + --set; with --dxf the drawing supplies the specimen
+    outline and the flaws (every other key from the case and --set)."""
     from rocksph_jax import config
 
     case = config.load_case(args.case, args.set or [])
+    if getattr(args, "dxf", None):
+        from rocksph_jax import dxf
+
+        if any(s.split("=", 1)[0].strip().startswith("flaws") for s in args.set or []):
+            raise ValueError("--set flaws...: not allowed with --dxf (the drawing's FLAWS layer "
+                             "sets the flaws; edit the drawing or write its case with "
+                             "`python -m rocksph_jax.dxf`)")
+        case = config.resolve_case(dxf.case_from_dxf(args.dxf, base=case))
+    return case
+
+
+def _cmd_case(args) -> int:
+    from rocksph_jax import config
+
+    case = _load_case(args)
     if not args.no_build:
         config.build(case)  # validate everything, geometry included
     sys.stdout.write(config.case_to_toml(case))
@@ -84,9 +101,10 @@ def _cmd_run(args) -> int:
                          "(0 keeps only the final state)")
     save_every = _save_every(args)
     if args.restart:
-        if args.case or args.set:
+        if args.case or args.set or args.dxf:
             raise ValueError("--restart continues the case stored in the run file: allowed "
-                             "without CASE.toml and --set (start a new run to change the case)")
+                             "without CASE.toml, --set and --dxf (start a new run to change the "
+                             "case)")
         _enable_x64_if_needed(pipeline.run_file_case(args.restart))
         res = pipeline.resume_run(
             args.restart, args.out, progress=not args.quiet, snapshots=args.snapshots,
@@ -95,7 +113,7 @@ def _cmd_run(args) -> int:
         print(f"continued {args.restart} from step {res.n_steps_before} to step "
               f"{res.n_steps_before + res.n_steps}")
     else:
-        case = config.load_case(args.case, args.set or [])
+        case = _load_case(args)
         _enable_x64_if_needed(case)
         setup = config.build(case)
         out = args.out or f"runs/{case['meta']['name']}"
@@ -147,6 +165,12 @@ def _parser() -> argparse.ArgumentParser:
             action="append",
             metavar="SECTION.KEY=VALUE",
             help="override a case key, e.g. material.cohesion_MPa=20 (repeatable)",
+        )
+        sp.add_argument(
+            "--dxf",
+            metavar="DRAWING.dxf",
+            help="specimen outline (layer SPECIMEN) and flaws (layer FLAWS) from a DXF drawing, "
+            "in its $INSUNITS (mm by default); other keys from CASE.toml / --set (docs/cad.md)",
         )
 
     r = sub.add_parser(

@@ -372,6 +372,7 @@ def build(case: Mapping[str, Any]) -> Setup:
         artificial_stress=mod["artificial_stress"],
         xsph=mod["xsph"],
         tension=mod["tension"],
+        platen_boundary=mod["platen_boundary"],
         sharpness=None if mod["sharpness"] == 0 else mod["sharpness"],
         dtype=num["dtype"],
         neighbour_capacity=max(capacity, 4),

@@ -192,6 +192,13 @@ DEFAULTS: dict[str, dict[str, Key]] = {
         ),
         "sharpness": Key(0.0, "1", "0 = hard switches (the paper); > 0 = smooth, for gradients.",
                          lo=0.0),
+        "platen_boundary": Key(
+            "ghost",
+            "",
+            "'ghost': mirror particles across the platens + penalty backstop (docs/platens.md); "
+            "'penalty': the paper's penalty contact only.",
+            choices=("ghost", "penalty"),
+        ),
     },
     "numerics": {
         "h_over_dx": Key(1.3, "1", "Smoothing length h = 1.3 dx (design range 1.2-1.5).", lo=1.0,

@@ -260,3 +260,11 @@ def test_double_flaw_examples_match_scenes(arrangement):
     expected = double_flaw(arrangement)
     assert [f.to_mm() for f in setup.specimen.flaws] == [f.to_mm() for f in expected.flaws]
     assert setup.particles.n == make_particles(expected).n
+
+
+def test_platen_boundary_is_a_case_key():
+    s = build(load_case(None, ['model.platen_boundary="penalty"', "specimen.dx_mm=2"]))
+    assert s.model.platen_boundary == "penalty"
+    assert build(load_case(None, ["specimen.dx_mm=2"])).model.platen_boundary == "ghost"
+    with pytest.raises(ValueError, match="platen_boundary"):
+        load_case(None, ['model.platen_boundary="glue"'])

@@ -125,6 +125,26 @@ def test_cli_writes_toml_and_preview(tmp_path, capsys):
     assert config.load_case(tmp_path / "c.toml")["specimen"]["height_mm"] == 100.0
 
 
+def test_rocksph_case_and_run_take_dxf(tmp_path, capsys):
+    """`rocksph case/run --dxf`: the drawing's specimen and flaws, the rest from --set; a flaw
+    override next to the drawing and a restart with a drawing are refused (exit 2)."""
+    import tomllib
+
+    from rocksph_jax import cli
+
+    f = make_drawing(tmp_path / "drawn.dxf")
+    rc = cli.main(["case", "--dxf", str(f), "--set", "material.cohesion_MPa=12",
+                   "--set", "specimen.dx_mm=1.25"])
+    assert rc == 0
+    case = tomllib.loads(capsys.readouterr().out)
+    assert case["material"]["cohesion_MPa"] == 12.0 and case["specimen"]["dx_mm"] == 1.25
+    assert len(case["flaws"]) == 4 and case["specimen"]["width_mm"] == 50.0
+    assert cli.main(["case", "--dxf", str(f), "--set", "flaws.0.angle_deg=10"]) == 2
+    assert "not allowed with --dxf" in capsys.readouterr().err
+    assert cli.main(["run", "--restart", str(tmp_path / "x.h5"), "--dxf", str(f)]) == 2
+    assert "--dxf" in capsys.readouterr().err
+
+
 def test_base_case_sections_are_kept(tmp_path):
     f = make_drawing(tmp_path / "drawn.dxf")
     case = dxf.case_from_dxf(f, base={"material": {"cohesion_MPa": 20.0},
