@@ -77,7 +77,16 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--plot", help="write the Pareto plot (error vs time) to this PNG")
     ap.add_argument("--save", help="also write the rows as JSON to this file")
+    ap.add_argument("--from-json", metavar="ROWS.json",
+                    help="reprint the table / redraw the plot from rows saved with --save")
     args = ap.parse_args(argv)
+    if args.from_json:
+        with open(args.from_json, encoding="utf-8") as fh:
+            rows = json.load(fh)
+        _print(rows, "(from " + args.from_json + ")")
+        if args.plot:
+            _pareto(rows, args.plot)
+        return 0
     jax.config.update("jax_enable_x64", True)  # the dtype row needs it; float32 rows stay f32
     results = []
     for setting, value, sets in _sweeps(args.quick):
@@ -107,34 +116,46 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(rows))
     else:
-        print(f"reference: dx run with {ref['n_particles']} particles; device "
-              f"{jax.devices()[0].device_kind}")
-        print(f"{'setting':17} {'value':>8} {'N':>6} {'steps':>6} {'wall s':>7} {'E GPa':>6} "
-              f"{'peak MPa':>8} {'e_peak':>7} {'dE':>6} {'dS':>6} {'de':>6} {'crack J':>7}")
-        for r in rows:
-            print(f"{r['setting']:17} {r['value']:>8} {r['n_particles']:6d} {r['n_steps']:6d} "
-                  f"{r['wall_s']:7.1f} {r['modulus_GPa']:6.2f} {r['peak_stress_MPa']:8.2f} "
-                  f"{r['peak_strain']:7.5f} {r['modulus_err']:6.1%} {r['peak_stress_err']:6.1%} "
-                  f"{r['peak_strain_err']:6.1%} {r['crack_jaccard']:7.2f}")
+        _print(rows, f"dx run with {ref['n_particles']} particles")
     if args.plot:
         _pareto(rows, args.plot)
     return 0
 
 
+def _print(rows: list[dict], reference: str) -> None:
+    print(f"reference: {reference}; device {jax.devices()[0].device_kind}")
+    print(f"{'setting':17} {'value':>8} {'N':>6} {'steps':>6} {'wall s':>7} {'E GPa':>6} "
+          f"{'peak MPa':>8} {'e_peak':>7} {'dE':>6} {'dS':>6} {'de':>6} {'crack J':>7}")
+    for r in rows:
+        print(f"{r['setting']:17} {r['value']:>8} {r['n_particles']:6d} {r['n_steps']:6d} "
+              f"{r['wall_s']:7.1f} {r['modulus_GPa']:6.2f} {r['peak_stress_MPa']:8.2f} "
+              f"{r['peak_strain']:7.5f} {r['modulus_err']:6.1%} {r['peak_stress_err']:6.1%} "
+              f"{r['peak_strain_err']:6.1%} {r['crack_jaccard']:7.2f}")
+
+
 def _pareto(rows, path) -> None:
+    """Two panels, error vs wall time: pre-peak modulus and peak stress, one colour per setting;
+    the reference run (error 0 by definition) is the dashed line at its wall time."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(6, 4))
-    ax = fig.add_subplot()
-    for setting in sorted({r["setting"] for r in rows}):
-        sel = [r for r in rows if r["setting"] == setting]
-        ax.scatter([r["wall_s"] for r in sel], [max(r["peak_stress_err"], 1e-4) for r in sel],
-                   label=setting)
-        for r in sel:
-            ax.annotate(r["value"], (r["wall_s"], max(r["peak_stress_err"], 1e-4)), fontsize=7)
-    ax.set(xscale="log", yscale="log", xlabel="wall time (s, 2 CPU cores)",
-           ylabel="peak stress error vs finest run", title="45 deg flaw: speed vs accuracy")
-    ax.legend(fontsize=7)
+    ref = [r for r in rows if r["modulus_err"] == 0 and r["peak_stress_err"] == 0]
+    fig = Figure(figsize=(10, 4))
+    axes = fig.subplots(1, 2, sharex=True)
+    for ax, key, label in zip(axes, ("modulus_err", "peak_stress_err"),
+                              ("pre-peak modulus", "peak stress"), strict=True):
+        for setting in sorted({r["setting"] for r in rows}):
+            sel = [r for r in rows if r["setting"] == setting and r not in ref]
+            ax.scatter([r["wall_s"] for r in sel], [max(r[key], 1e-3) for r in sel],
+                       label=setting)
+            for r in sel:
+                ax.annotate(r["value"], (r["wall_s"], max(r[key], 1e-3)), fontsize=7)
+        for r in ref:
+            ax.axvline(r["wall_s"], ls="--", c="0.5", lw=0.8)
+            ax.annotate(f"reference {r['setting']} {r['value']}", (r["wall_s"], 1.2e-3),
+                        fontsize=7, rotation=90, ha="right", va="bottom")
+        ax.set(xscale="log", yscale="log", ylim=(1e-3, 1.0), xlabel="wall time (s, 2 CPU cores)",
+               ylabel=f"{label} error vs the reference", title=f"45 deg flaw: {label}")
+    axes[0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 

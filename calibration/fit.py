@@ -239,8 +239,9 @@ def _lm(loop: _Loop, iterations: int, ftol: float, xtol: float, atol: float,
             if big > max_step:
                 dz = dz * (max_step / big)
             z_new = loop.z + dz
-            r_new, J_new, _, _ = loop.problem.outputs_jacobian(z_new)
-            new = float(r_new @ r_new)
+            # a trial needs the residuals only (one forward run); the Jacobian (~4-6 runs) is
+            # computed for the accepted step
+            new = float(np.sum(loop.problem.residuals(z_new) ** 2))
             if math.isfinite(new) and new < loss_val:
                 accepted = True
                 break
@@ -254,7 +255,9 @@ def _lm(loop: _Loop, iterations: int, ftol: float, xtol: float, atol: float,
             loop.message = (f"no decrease after {max_trials} damping increases"
                             + (" (stalled at a minimum)" if loop.converged else ""))
             return
-        loop.z, r, J = z_new, r_new, J_new
+        r, J, _, _ = loop.problem.outputs_jacobian(z_new)
+        new = float(r @ r)  # the same run as the trial's, with its derivatives
+        loop.z = z_new
         loop.lam = max(loop.lam / 3.0, 1e-9)
         loop.it += 1
         if (loss_val - new) <= ftol * loss_val or float(np.max(np.abs(dz))) < xtol:

@@ -186,6 +186,12 @@ class Problem:
         y, e, s = _eval(*self._args(z), **self._kw(False))
         return np.asarray(y), np.asarray(e), np.asarray(s)
 
+    def residuals(self, z) -> np.ndarray:
+        """Residuals r (M,) at z from one forward run (no derivative): what a Levenberg-Marquardt
+        trial step needs before it is accepted."""
+        sim = jnp.asarray(self.stress(z), self.dtype)
+        return np.asarray(losses.residuals(sim, *self._targs()), np.float64)
+
     def outputs_jacobian(self, z, mode: Mode | None = None):
         """(residuals r (M,), dr/dz (M, P), station stress (S,), dstress/dz (S, P))."""
         mode = mode or self.mode
@@ -233,6 +239,9 @@ class JointProblem:
 
     def latent(self, values: Sequence[float]) -> np.ndarray:
         return self.parts[0].latent(values)
+
+    def residuals(self, z) -> np.ndarray:
+        return np.concatenate([p.residuals(z) for p in self.parts])
 
     def outputs_jacobian(self, z, mode: Mode | None = None):
         outs = [p.outputs_jacobian(z, mode) for p in self.parts]
