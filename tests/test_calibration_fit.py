@@ -103,3 +103,11 @@ def test_multi_start_and_argument_checks(twin):
     with pytest.raises(ValueError, match="mode"):
         fit.Problem(twin.model, twin.params, twin.state, twin.n_steps, twin.specs,
                     twin.stations, twin.target, mode="sideways")
+
+
+def test_residuals_match_the_jacobian_run(twin):
+    """LM trial steps use `residuals` (one forward run); it must equal the residuals that the
+    Jacobian evaluation returns at the same point."""
+    z = twin.latent(TRUTH * np.array([1.05, 0.95, 1.0, 1.02]))
+    r, _, _, _ = twin.outputs_jacobian(z)
+    np.testing.assert_allclose(twin.residuals(z), r, rtol=1e-9, atol=1e-12)
