@@ -103,8 +103,8 @@ def _cmd_run(args) -> int:
     if args.restart:
         if args.case or args.set or args.dxf:
             raise ValueError("--restart continues the case stored in the run file: allowed "
-                             "without CASE.toml, --set and --dxf (start a new run to change the "
-                             "case)")
+                             "without CASE.toml and --set (and without --dxf; start a new run "
+                             "to change the case)")
         _enable_x64_if_needed(pipeline.run_file_case(args.restart))
         res = pipeline.resume_run(
             args.restart, args.out, progress=not args.quiet, snapshots=args.snapshots,
