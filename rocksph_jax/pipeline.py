@@ -89,8 +89,18 @@ def _restart(model, state: State) -> dict[str, np.ndarray]:
     return out
 
 
-def _raise_interrupt(signum, frame):  # noqa: ARG001
-    raise Interrupted(f"signal {signum}")
+def _interrupt_handler(pending: dict):
+    """SIGTERM / SIGINT handler: the first signal is noted and the run stops at the end of the
+    chunk in flight (`on_chunk` raises), with that chunk saved; a second one stops at once.
+    Raising from the handler itself is not safe: a signal that lands in a weakref or __del__
+    callback has its exception swallowed by Python, and the run would go on."""
+
+    def handler(signum, frame):  # noqa: ARG001
+        if pending.get("signal") is not None:
+            raise Interrupted(f"signal {signum} (second)")
+        pending["signal"] = signum
+
+    return handler
 
 
 def _defer_signal(signum, frame):  # noqa: ARG001
@@ -154,6 +164,8 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
         if snap_every and int(st.step) % snap_every < setup.chunk_steps:
             snapshots = (*snapshots, runner.snapshot_of(st, setup.params))
         collected["done"] = ((*records, rec), model, st, snapshots)
+        if pending["signal"] is not None:
+            raise Interrupted(f"signal {pending['signal']}")
         if time.time() - collected["saved"] >= save_every:
             save(*collected["done"])
 
@@ -162,7 +174,9 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
         save(records, model, st, (*snapshots, runner.snapshot_of(st, setup.params)), csv=True)
 
     main = threading.current_thread() is threading.main_thread()  # signals: main thread only
-    old = {s: signal.signal(s, _raise_interrupt) for s in _SIGNALS} if main else {}
+    pending: dict = {"signal": None}
+    handler = _interrupt_handler(pending)
+    old = {s: signal.signal(s, handler) for s in _SIGNALS} if main else {}
     try:
         out = runner.run_chunked(
             setup.model,
