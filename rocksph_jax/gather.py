@@ -67,7 +67,7 @@ def _columns(a: jax.Array, idx: jax.Array) -> jax.Array:
 
 
 def _abstract_eval(a, idx):
-    return jax.core.ShapedArray(idx.shape + a.shape[1:], a.dtype)
+    return a.update(shape=idx.shape + a.shape[1:])
 
 
 def _jvp(primals, tangents):
@@ -75,7 +75,7 @@ def _jvp(primals, tangents):
     a_dot, _ = tangents
     out = take_p.bind(a, idx)
     if type(a_dot) is ad.Zero:
-        return out, ad.Zero(jax.core.ShapedArray(out.shape, out.dtype))
+        return out, ad.Zero(out.aval)
     return out, take_p.bind(ad.instantiate_zeros(a_dot), idx)
 
 
@@ -93,11 +93,11 @@ def _transpose(ct, a, idx):
 def _batch(args, dims):
     a, idx = args
     da, di = dims
-    if da is batching.not_mapped:  # only the indices batched: a plain gather of more indices
+    if da is None:  # not mapped: only the indices batched, a plain gather of more indices
         return take_p.bind(a, idx), di
     a = jnp.moveaxis(a, da, 0)
     n_batch, n = a.shape[0], a.shape[1]
-    if di is batching.not_mapped:
+    if di is None:
         if n_batch <= UNROLL_BATCH:  # P tangents, a few runs: reuse idx, no index copies
             return jnp.stack([take_p.bind(a[b], idx) for b in range(n_batch)]), 0
         idx = jnp.broadcast_to(idx, (n_batch, *idx.shape))
