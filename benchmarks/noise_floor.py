@@ -15,8 +15,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 RUNS = [
     ("default", []),
@@ -33,31 +34,20 @@ RUNS = [
 ]
 
 
-def _cells(out, cell_m: float = 0.002) -> set[tuple[int, int]]:
-    pos = np.asarray(out.state.positions)[np.asarray(out.state.fail_mode) > 0]
-    return {(int(x // cell_m), int(y // cell_m)) for x, y in pos}
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    from rocksph_jax import build, initial_state, load_case, record_to_curve, run_chunked
-    from rocksph_jax.analysis import curve_summary
+    from speed_accuracy import _jaccard, run_one  # same run and crack-map raster as the table
 
     rows, base = [], None
     for label, sets in RUNS:
-        s = build(load_case(None, ["loading.final_strain=0.005", "specimen.dx_mm=1.0", *sets]))
-        st = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
-        out = run_chunked(s.model, s.params, st, s.n_steps, chunk_steps=s.chunk_steps,
-                          progress=False)
-        summ = curve_summary(record_to_curve(out.model, out.records))
-        cells = _cells(out)
+        r = run_one(["specimen.dx_mm=1.0", *sets])  # to 0.5 % strain, as the table
+        summ, cells = r["summary"], r["failed_cells"]
         base = cells if base is None else base
         rows.append({"run": label, "peak_stress_MPa": summ["peak_stress_MPa"],
                      "peak_strain": summ["peak_strain"], "modulus_GPa": summ["modulus_GPa"],
-                     "failed": int(np.sum(np.asarray(out.state.fail_mode) > 0)),
-                     "crack_jaccard": len(cells & base) / max(len(cells | base), 1)})
+                     "failed": r["n_failed"], "crack_jaccard": _jaccard(cells, base)})
         if not args.json:
             r = rows[-1]
             print(f"{label:22s} peak {r['peak_stress_MPa']:7.3f} MPa at {r['peak_strain']:.5f}, "

@@ -60,7 +60,7 @@ def run_one(sets: list[str]) -> dict:
     pos = np.asarray(out.state.positions)
     failed = np.asarray(out.state.fail_mode) > 0
     return {"n_particles": s.particles.n, "n_steps": s.n_steps, "wall_s": wall,
-            "summary": summ, "failed_cells": _raster(pos[failed])}
+            "summary": summ, "failed_cells": _raster(pos[failed]), "n_failed": int(failed.sum())}
 
 
 def _raster(pos: np.ndarray, cell: float = 0.002) -> set[tuple[int, int]]:

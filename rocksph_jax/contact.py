@@ -51,7 +51,6 @@ __all__ = [
     "Ghosts",
     "ghost_pairs",
     "ghost_band_capacity",
-    "mirror_vector",
 ]
 
 # A neighbourhood is in contact while its particle nearest the plane is within the stand-off
@@ -145,7 +144,7 @@ class Ghosts:
     (`ghost_band`), or, with rows = None, every particle (M = N, the reference path).
     idx (M, K+1); rx, ry (M, K+1) = x_i - x_ghost (m); r (M, K+1) safe norm; w and gx, gy
     (M, K+1) kernel and grad_i W already multiplied by the pair's contact gate (0 on padded,
-    out-of-contact and out-of-range slots; `rij` / `gw` give stacked (M, K+1, 2) views);
+    out-of-contact and out-of-range slots);
     wall_vy (M,) the y velocity of i's platen (m/s); top (M,) bool, i's platen is the top one;
     gate (M,) i's contact gate in [0, 1].
     back (N,) int: each particle's row in the table, M (a zero row, see `to_particles`) for the
@@ -166,14 +165,6 @@ class Ghosts:
     rows: jax.Array | None = None
     back: jax.Array | None = None
     overflow: jax.Array | None = None
-
-    @property
-    def rij(self) -> jax.Array:
-        return jnp.stack([self.rx, self.ry], axis=-1)
-
-    @property
-    def gw(self) -> jax.Array:
-        return jnp.stack([self.gx, self.gy], axis=-1)
 
     def at_rows(self, a: jax.Array) -> jax.Array:
         """The per-particle array a (N, ...) at the ghost rows (M, ...)."""
@@ -233,12 +224,6 @@ def _compressive(x: jax.Array, sharpness: float | None) -> jax.Array:
     if sharpness is None:
         return (x >= 0).astype(x.dtype)
     return jax.nn.sigmoid(sharpness * x + 2.0)
-
-
-def mirror_vector(a: jax.Array, wall_vy: jax.Array) -> jax.Array:
-    """Mirror velocities a (N, M, 2) gathered at ghost slots across horizontal platens moving at
-    wall_vy (N,): tangential unchanged, normal mirrored about the platen velocity."""
-    return jnp.stack([a[..., 0], 2.0 * wall_vy[:, None] - a[..., 1]], axis=-1)
 
 
 def _gaps(model: Model, params: Params, X0: jax.Array, u: jax.Array, time_s: jax.Array):

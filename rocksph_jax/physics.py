@@ -47,7 +47,7 @@ class Pairs:
     """Per-pair geometry, one (N, K) array per component (structure of arrays: XLA:CPU reads
     and fuses contiguous (N, K) planes, not interleaved (N, K, 2) ones; docs/performance.md).
     idx, mask (N, K); rx, ry = x_i - x_j (m); r safe norm (m); w kernel (1/m^2) and gx, gy =
-    grad_i W (1/m^3), all zero on padded slots. `rij` / `gw` give the stacked (N, K, 2) views."""
+    grad_i W (1/m^3), all zero on padded slots."""
 
     idx: jax.Array
     mask: jax.Array
@@ -58,14 +58,6 @@ class Pairs:
     gx: jax.Array
     gy: jax.Array
 
-    @property
-    def rij(self) -> jax.Array:
-        return jnp.stack([self.rx, self.ry], axis=-1)
-
-    @property
-    def gw(self) -> jax.Array:
-        return jnp.stack([self.gx, self.gy], axis=-1)
-
 
 def _columns(a: jax.Array, idx: jax.Array) -> list[jax.Array]:
     """Each column of the per-particle a (N, F) gathered at idx: F arrays of idx.shape."""
@@ -73,7 +65,8 @@ def _columns(a: jax.Array, idx: jax.Array) -> list[jax.Array]:
 
 
 def _ghost_v(v: jax.Array, ghosts: Ghosts) -> tuple[jax.Array, jax.Array]:
-    """Mirrored velocity components (M, K+1) at the ghost slots (`contact.mirror_vector`)."""
+    """Velocity components (M, K+1) of the mirror images at the ghost slots: tangential as the
+    particle's, normal mirrored about the platen velocity wall_vy."""
     vx, vy = _columns(v, ghosts.idx)
     return vx, 2.0 * ghosts.wall_vy[:, None] - vy
 
@@ -99,11 +92,9 @@ def _sum_k(a: jax.Array) -> jax.Array:
     return jnp.sum(a, axis=1)
 
 
-def _grad_and_b(vol, v, idx, rx, ry, gx, gy, vxi, vyi, wall_vy=None):
-    """Pair sums of the velocity gradient and of the correction matrix B, 8 arrays (N,)."""
-    vx, vy = _columns(v, idx)
-    if wall_vy is not None:
-        vy = 2.0 * wall_vy[:, None] - vy
+def _grad_and_b(vol, idx, vx, vy, rx, ry, gx, gy, vxi, vyi):
+    """Pair sums of the velocity gradient and of the correction matrix B, 8 arrays (N,), from
+    the neighbour (or mirror) velocities vx, vy gathered at idx and the row velocities vxi, vyi."""
     vol_j = take(vol, idx)
     ax, ay = vol_j * gx, vol_j * gy
     dvx, dvy = vx - vxi[:, None], vy - vyi[:, None]
@@ -133,12 +124,13 @@ def velocity_gradient(
     """
     vol = mass / rho
     p = pairs
-    grad, B = _grad_and_b(vol, v, p.idx, p.rx, p.ry, p.gx, p.gy, v[:, 0], v[:, 1])
+    grad, B = _grad_and_b(vol, p.idx, *_columns(v, p.idx), p.rx, p.ry, p.gx, p.gy, v[:, 0],
+                          v[:, 1])
     if ghosts is not None:
         g = ghosts
         vi = g.at_rows(v)
-        grad_g, B_g = _grad_and_b(vol, v, g.idx, g.rx, g.ry, g.gx, g.gy, vi[:, 0], vi[:, 1],
-                                  g.wall_vy)
+        grad_g, B_g = _grad_and_b(vol, g.idx, *_ghost_v(v, g), g.rx, g.ry, g.gx, g.gy,
+                                  vi[:, 0], vi[:, 1])
         grad = [a + g.to_particles(b) for a, b in zip(grad, grad_g, strict=True)]
         B = [a + g.to_particles(b) for a, b in zip(B, B_g, strict=True)]
     gxx, gxy, gyx, gyy = grad
@@ -159,10 +151,7 @@ def velocity_gradient(
     return jnp.stack([jnp.stack(out[:2], -1), jnp.stack(out[2:], -1)], -2)
 
 
-def _rate_sum(mass, v, idx, gx, gy, vxi, vyi, wall_vy=None):
-    vx, vy = _columns(v, idx)
-    if wall_vy is not None:
-        vy = 2.0 * wall_vy[:, None] - vy
+def _rate_sum(mass, idx, vx, vy, gx, gy, vxi, vyi):
     return _sum_k(take(mass, idx) * ((vxi[:, None] - vx) * gx + (vyi[:, None] - vy) * gy))
 
 
@@ -173,12 +162,12 @@ def density_rate(
     """Continuity: drho_i/dt = sum_j m_j (v_i - v_j) . grad_i W_ij; (N,) kg/m^3/s (plus the
     mirror images with `ghosts`)."""
     p = pairs
-    rate = _rate_sum(mass, v, p.idx, p.gx, p.gy, v[:, 0], v[:, 1])
+    rate = _rate_sum(mass, p.idx, *_columns(v, p.idx), p.gx, p.gy, v[:, 0], v[:, 1])
     if ghosts is not None:
         g = ghosts
         vi = g.at_rows(v)
         rate = rate + g.to_particles(
-            _rate_sum(mass, v, g.idx, g.gx, g.gy, vi[:, 0], vi[:, 1], g.wall_vy)
+            _rate_sum(mass, g.idx, *_ghost_v(v, g), g.gx, g.gy, vi[:, 0], vi[:, 1])
         )
     return rate
 
