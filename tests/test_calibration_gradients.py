@@ -81,7 +81,9 @@ def test_reverse_mode_matches_forward_mode(scene, forward):
     lr, gr, yr = probs[1].loss_and_grad(z)
     np.testing.assert_allclose(yr, yf, rtol=1e-12)
     assert lr == pytest.approx(lf, rel=1e-12)
-    np.testing.assert_allclose(gr, gf, rtol=1e-7, atol=1e-9 * np.max(np.abs(gf)))
+    # the gradient's scale: L = |r|^2 with residuals normalised by the peak and z = O(1), so
+    # dL/dz = 2 r . dr/dz ~ 2 sqrt(L) (not the compared gradient's own maximum)
+    np.testing.assert_allclose(gr, gf, rtol=1e-7, atol=1e-9 * 2.0 * np.sqrt(lf))
 
 
 def test_gradient_norm_history(scene):

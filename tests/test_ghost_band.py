@@ -23,24 +23,45 @@ def _both(s, n_steps, **changes):
     return out
 
 
-def _assert_same(out, rtol=1e-11):
+def _scales(s, rf) -> dict[str, float]:
+    """Physical scale of each compared quantity, from the case and the reference pass's platen
+    force (never from the compared array itself: a near-zero signal such as the platen shear of a
+    frictionless run is round-off, and round-off differs between CPUs). Stresses: the applied
+    axial stress F / W; forces (normal and shear): the normal force F (the shear is at most
+    mu F); velocities: the platen speed; displacements and strains: the platen displacement."""
+    p, m = s.params, s.model
+    force = float(np.max(np.abs(np.asarray(rf.top_force_n_m))))
+    stress = force / m.width_m
+    speed = float(p.platen_speed_m_s)
+    strain = float(np.max(np.abs(np.asarray(rf.top_disp_m)))) / m.height_m
+    rho = float(p.density_kg_m3)
+    return {
+        "u": strain * m.height_m, "v": speed, "xsph_dv": speed, "acc": stress / (rho * m.dx_m),
+        "rho": rho, "sigma": stress, "eps_p": strain, "damage_cbrt": 1.0,
+        "top_force_n_m": force, "bottom_force_n_m": force, "top_shear_n_m": force,
+        "lateral_strain": strain,
+    }
+
+
+def _assert_same(s, out, rtol=1e-11):
+    """Band pass == full pass to round-off: every difference below rtol x the quantity's
+    physical scale (`_scales`), and the same failure modes."""
     (sb, rb), (sf, rf) = out[True], out[False]
     assert not bool(sb.nbrs.overflow) and not bool(sf.nbrs.overflow)
-    for f in FIELDS:
-        a, b = np.asarray(getattr(sb, f)), np.asarray(getattr(sf, f))
-        scale = np.max(np.abs(b)) + 1e-300
-        assert np.max(np.abs(a - b)) <= rtol * scale, (f, np.max(np.abs(a - b)) / scale)
-    for f in RECORDS:
-        a, b = np.asarray(getattr(rb, f)), np.asarray(getattr(rf, f))
-        scale = np.max(np.abs(b)) + 1e-300
-        assert np.max(np.abs(a - b)) <= rtol * scale, (f, np.max(np.abs(a - b)) / scale)
+    scale = _scales(s, rf)
+    assert scale["top_force_n_m"] > 0  # loaded, so the scales are physical
+    for name, got, want in [(f, getattr(sb, f), getattr(sf, f)) for f in FIELDS] + [
+        (f, getattr(rb, f), getattr(rf, f)) for f in RECORDS
+    ]:
+        err = float(np.max(np.abs(np.asarray(got) - np.asarray(want))))
+        assert err <= rtol * scale[name], (name, err / scale[name])
     np.testing.assert_array_equal(np.asarray(sb.fail_mode), np.asarray(sf.fail_mode))
     return sb, rb
 
 
 def test_band_matches_the_full_pass_elastic():
     s = _sph.elastic_twin(2.0, "float64")
-    _, rec = _assert_same(_both(s, 400))
+    _, rec = _assert_same(s, _both(s, 400))
     assert np.asarray(rec.top_force_n_m)[-1] > 0  # loaded through the ghosts
 
 
@@ -51,13 +72,13 @@ def test_band_matches_the_full_pass_full_physics():
                    "flaws=[]", 'numerics.dtype="float64"')
     assert s.model.plasticity and s.model.damage and s.model.friction
     assert s.model.artificial_stress and s.model.xsph
-    _assert_same(_both(s, 300))
+    _assert_same(s, _both(s, 300))
 
 
 def test_band_matches_the_full_pass_smooth_with_friction():
     s = _sph.elastic_twin(2.0, "float64", "model.friction=true", "loading.platen_friction=0.3",
                           "model.sharpness=20")
-    _assert_same(_both(s, 100))
+    _assert_same(s, _both(s, 100))
 
 
 def test_band_holds_every_particle_with_a_ghost_pair():
@@ -111,3 +132,21 @@ def test_band_overflow_sets_the_neighbour_overflow():
     st = integrate.initial_state(penalty, s.params, s.particles.X0, s.particles.edge_weight)
     st, _ = jax.jit(integrate.step, static_argnums=0)(penalty, s.params, st)
     assert not bool(st.nbrs.overflow)  # no ghosts, no band
+
+
+def test_a_band_one_row_too_narrow_fails_the_comparison(monkeypatch):
+    """The comparison has teeth. At h = 1.3 dx the lattice rows at 0.5, 1.5 and 2.5 dx from a
+    plane lie within the band's reach (2h + 0.1 dx = 2.7 dx); the rows at 0.5 and 1.5 dx have
+    ghost pairs. A band whose reach stops at 1.2 dx (one active row too few) must fail
+    `_assert_same`."""
+    s = _sph.elastic_twin(2.0, "float64", "model.friction=true", "loading.platen_friction=0.3",
+                          "model.sharpness=20")
+    monkeypatch.setattr(contact, "GHOST_BAND_MARGIN", contact.GHOST_BAND_MARGIN - 1.5)
+    jax.clear_caches()  # the narrowed band must be traced anew, not taken from the cache
+    try:
+        out = _both(s, 100)
+    finally:
+        monkeypatch.undo()
+        jax.clear_caches()  # later tests trace the real band again
+    with pytest.raises(AssertionError):
+        _assert_same(s, out)

@@ -32,7 +32,8 @@ def test_derivative_matches_autodiff_and_support():
     h = 1.2e-3
     r = jnp.linspace(1e-6, 2.5 * h, 301, dtype=jnp.float64)
     auto = jax.vmap(jax.grad(lambda x: kernels.w(x, h)))(r)
-    np.testing.assert_allclose(kernels.dw_dr(r, h), auto, rtol=1e-9, atol=1e-6 * float(auto.max()))
+    scale = 1.0 / h**3  # 2D: W ~ 1 / h^2, so dW/dr ~ 1 / h^3 (auto.max() is ~0: dW/dr <= 0)
+    np.testing.assert_allclose(kernels.dw_dr(r, h), auto, rtol=1e-9, atol=1e-12 * scale)
     assert float(jnp.max(jnp.abs(kernels.w(r[r >= 2 * h], h)))) == 0.0
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rocksph_jax import integrate, runner
-from tests import _sph
+from tests import _scales, _sph
 
 K, G, RHO = 3.31e9, 2.5e9, 2410.0
 E_PLANE = 4 * G * (K + G / 3) / (K + 4 * G / 3)  # 6.24 GPa
@@ -44,8 +44,8 @@ def test_elastic_frictionless_modulus_and_poisson():
 def test_float32_and_float64_curves_agree():
     curves = [_run(_sph.elastic_twin(2.0, dt))[1] for dt in ("float32", "float64")]
     s32, s64 = (c["axial_stress_MPa"] for c in curves)
-    sel = s64 > 0.1 * s64.max()
-    assert np.max(np.abs(s32[sel] - s64[sel])) / s64.max() < 0.005
+    scale_mpa = _scales.curve_scales(_sph.elastic_twin(2.0, "float64"))["axial_stress_MPa"]
+    assert np.max(np.abs(s32 - s64)) < 0.005 * scale_mpa
 
 
 def test_chunked_equals_single_call_and_overflow_is_recovered():

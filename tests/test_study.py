@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from rocksph_jax import batch, cli, config, io, study
+from tests import _scales
 
 TINY = ["specimen.width_mm=10", "specimen.height_mm=20", "specimen.dx_mm=2", "flaws=[]",
         "loading.final_strain=0.005", "numerics.chunk_steps=140"]  # 1120 steps = 8 chunks
@@ -120,9 +121,8 @@ def test_vmapped_batch_equals_single_runs():
     peaks = []
     for a, b in zip(vm, lp, strict=True):
         assert a.ok and b.ok and a.mode == "vmap" and b.mode == "loop"
-        for k in io.CURVE_COLUMNS:
-            np.testing.assert_allclose(a.curve[k], b.curve[k], rtol=1e-9, atol=1e-12 * (
-                np.max(np.abs(b.curve[k])) + 1e-30), err_msg=k)
+        assert set(_scales.curve_scales(setups[0])) == set(io.CURVE_COLUMNS)
+        _scales.assert_curves_close(a.curve, b.curve, setups[0], rtol=1e-9)
         np.testing.assert_array_equal(np.asarray(a.state.fail_mode), np.asarray(b.state.fail_mode))
         assert a.first_failure_steps == b.first_failure_steps
         peaks.append(b.curve["axial_stress_MPa"].max())
