@@ -6,7 +6,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-__all__ = ["curve_summary", "modulus_gpa"]
+__all__ = ["LAB_KEYS", "curve_summary", "lab_summary", "modulus_gpa", "volumetric_strain"]
 
 
 def modulus_gpa(
@@ -51,4 +51,86 @@ def curve_summary(
     if damage_onset_strain is not None and np.isfinite(damage_onset_strain):
         out["crack_initiation_stress_MPa"] = float(np.interp(damage_onset_strain, e, s))
         out["crack_initiation_strain"] = float(damage_onset_strain)
+    return out
+
+
+# --- UCS-test summary: what a rock-mechanics reader expects (ISRM suggested methods) ---------
+
+LAB_KEYS: tuple[str, ...] = (
+    "ucs_MPa", "strain_at_ucs", "tangent_modulus_50_GPa", "secant_modulus_50_GPa",
+    "average_modulus_GPa", "lateral_ratio_50", "poisson_ratio_50", "crack_initiation_MPa",
+    "crack_initiation_strain", "crack_damage_MPa", "crack_damage_strain",
+    "residual_strength_MPa", "post_peak_modulus_GPa",
+)
+
+
+def _local_slope(x: np.ndarray, y: np.ndarray, sel: np.ndarray) -> float:
+    return float(np.polyfit(x[sel], y[sel], 1)[0]) if sel.sum() >= 2 else float("nan")
+
+
+def volumetric_strain(curve: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Plane-strain volumetric strain eps_v = eps_axial + eps_lateral (eps_zz = 0), compression
+    positive like both strains: it grows while the specimen compacts and falls once cracks
+    open (dilatancy)."""
+    return np.asarray(curve["axial_strain"], float) + np.asarray(curve["lateral_strain"], float)
+
+
+def lab_summary(
+    curve: Mapping[str, np.ndarray], *, first_failure_strain: float | None = None,
+    band: tuple[float, float] = (0.4, 0.6),
+) -> dict[str, float | None]:
+    """The numbers of a UCS test report, from a compression-positive curve (MPa, fractions).
+
+    - `ucs_MPa`, `strain_at_ucs`: the peak.
+    - `tangent_modulus_50_GPa`: least-squares slope over the pre-peak stations between `band`
+      x UCS (40-60 %); `secant_modulus_50_GPa`: 0.5 UCS over the strain where the rising branch
+      first reaches it; `average_modulus_GPa`: slope over 10-50 % UCS (`modulus_gpa`).
+    - `lateral_ratio_50`: -d eps_lateral / d eps_axial over the same band. In plane strain
+      (eps_zz = 0) it is nu / (1 - nu), so `poisson_ratio_50` = ratio / (1 + ratio).
+    - `crack_initiation_MPa` (sigma_ci): the stress at `first_failure_strain`, the strain at
+      which the run's first particle failed (the simulation sees crack initiation directly;
+      None when not given or never reached).
+    - `crack_damage_MPa` (sigma_cd): the stress at the volumetric strain reversal (the maximum
+      of `volumetric_strain` on the pre-peak branch); None when eps_v still rises at the peak.
+    - `residual_strength_MPa`: mean stress over the last 10 % of the strain range after the
+      peak; `post_peak_modulus_GPa`: slope from the peak to where the stress first falls to
+      half of it (negative), None if it never does.
+    """
+    e = np.asarray(curve["axial_strain"], float)
+    s = np.asarray(curve["axial_stress_MPa"], float)
+    lat = np.asarray(curve["lateral_strain"], float)
+    ipk = int(np.argmax(s))
+    ucs = float(s[ipk])
+    pre = np.arange(e.size) <= ipk
+    mid = pre & (s >= band[0] * ucs) & (s <= band[1] * ucs)
+    half = int(np.argmax(pre & (s >= 0.5 * ucs)))
+    e_half = float(np.interp(0.5 * ucs, s[: half + 1], e[: half + 1])) if half > 0 else e[half]
+    ratio = -_local_slope(e, lat, mid)
+    ev = volumetric_strain(curve)
+    icd = int(np.argmax(ev[: ipk + 1]))
+    out: dict[str, float | None] = {
+        "ucs_MPa": ucs,
+        "strain_at_ucs": float(e[ipk]),
+        "tangent_modulus_50_GPa": _local_slope(e, s, mid) / 1e3,
+        "secant_modulus_50_GPa": 0.5 * ucs / e_half / 1e3 if e_half > 0 else float("nan"),
+        "average_modulus_GPa": modulus_gpa(e, s),
+        "lateral_ratio_50": ratio,
+        "poisson_ratio_50": ratio / (1.0 + ratio),
+        "crack_initiation_MPa": None, "crack_initiation_strain": None,
+        "crack_damage_MPa": None, "crack_damage_strain": None,
+        "residual_strength_MPa": None, "post_peak_modulus_GPa": None,
+    }
+    if first_failure_strain is not None and e[0] <= first_failure_strain <= e[-1]:
+        out["crack_initiation_strain"] = float(first_failure_strain)
+        out["crack_initiation_MPa"] = float(np.interp(first_failure_strain, e, s))
+    if icd < ipk:
+        out["crack_damage_MPa"], out["crack_damage_strain"] = float(s[icd]), float(e[icd])
+    post = np.arange(e.size) > ipk
+    if post.any():
+        tail = post & (e >= e[-1] - 0.1 * (e[-1] - e[0]))
+        out["residual_strength_MPa"] = float(np.mean(s[tail])) if tail.any() else float(s[-1])
+        drop = np.nonzero(post & (s <= 0.5 * ucs))[0]
+        if drop.size:
+            j = int(drop[0])
+            out["post_peak_modulus_GPa"] = float((s[j] - ucs) / (e[j] - e[ipk]) / 1e3)
     return out

@@ -156,6 +156,13 @@ def _parser() -> argparse.ArgumentParser:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    from rocksph_jax import __version__
+
+    p.add_argument("--version", action="version", version=f"rocksph_jax {__version__}")
+    p.add_argument("--no-compile-cache", action="store_true",
+                   help="do not use JAX's persistent compilation cache (default: on, in "
+                   "$ROCKSPH_COMPILE_CACHE_DIR or ~/.cache/rocksph_jax/xla; env "
+                   "ROCKSPH_COMPILE_CACHE=off also turns it off)")
     sub = p.add_subparsers(dest="command", required=True)
 
     def case_args(sp):
@@ -222,6 +229,10 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if not args.no_compile_cache:
+        from rocksph_jax import compile_cache
+
+        compile_cache.enable()
     from rocksph_jax.pipeline import Interrupted
     from rocksph_jax.runner import SimulationError
 

@@ -1,0 +1,51 @@
+"""JAX's persistent compilation cache, on by default for the command line.
+
+A run compiles its chunked step function once per shape; with the cache a repeated run of the
+same shapes (same case geometry, capacities, dtype and chunk length) loads the compiled program
+instead of compiling it again.
+
+Where: `$ROCKSPH_COMPILE_CACHE_DIR`, else `$XDG_CACHE_HOME/rocksph_jax/xla`, else
+`~/.cache/rocksph_jax/xla`. Off: `--no-compile-cache` or `ROCKSPH_COMPILE_CACHE=off` (also `0`,
+`false`, `no`). A cache directory the user already gave JAX (`JAX_COMPILATION_CACHE_DIR` or
+`jax.config`) is left as it is.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+__all__ = ["cache_dir", "enable"]
+
+_OFF = {"0", "off", "false", "no"}
+
+
+def cache_dir() -> Path | None:
+    """The directory the command line uses, or None when the cache is switched off."""
+    if os.environ.get("ROCKSPH_COMPILE_CACHE", "on").strip().lower() in _OFF:
+        return None
+    if os.environ.get("ROCKSPH_COMPILE_CACHE_DIR"):
+        return Path(os.environ["ROCKSPH_COMPILE_CACHE_DIR"]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "rocksph_jax" / "xla"
+
+
+def enable(directory: str | Path | None = None) -> Path | None:
+    """Turn the persistent cache on in `directory` (default `cache_dir()`); returns the
+    directory in use, or None when switched off. Call before the first compile."""
+    import jax
+
+    current = jax.config.jax_compilation_cache_dir
+    if current:  # the user configured JAX themselves
+        return Path(current)
+    target = Path(directory) if directory is not None else cache_dir()
+    if target is None:
+        return None
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None  # an unwritable cache only costs compile time: run without it
+    jax.config.update("jax_compilation_cache_dir", str(target))
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    return target
