@@ -24,7 +24,7 @@ from rocksph_jax.io import atomic_path
 
 __all__ = [
     "FIELDS", "failure_index", "estimate_dx", "plot_curve", "plot_diagnostics",
-    "plot_particles", "plot_table2", "animate_cracks", "plot_run",
+    "plot_particles", "plot_table2", "animate_cracks", "plot_run", "plot_lab",
 ]
 
 INTACT_RGB = np.array([0.86, 0.86, 0.86])
@@ -359,3 +359,39 @@ def plot_run(
         if len(snaps) >= 2:
             written.append(animate_cracks(snaps, out / "crack_growth.gif", dx_m=dx))
     return written
+
+
+def plot_lab(curve: Mapping[str, Any], path: str | os.PathLike,
+             summary: Mapping[str, Any] | None = None, title: str | None = None) -> Path:
+    """The UCS-test figure of a lab report: axial stress (MPa) against axial, lateral and
+    volumetric strain (%, compression positive; lateral widening negative), with the crack
+    initiation (sigma_ci), crack damage (sigma_cd) and peak (UCS) stresses marked.
+    `summary`: `analysis.lab_summary` of the curve (computed here when None)."""
+    from rocksph_jax import analysis
+
+    s = analysis.lab_summary(curve) if summary is None else summary
+    stress = np.asarray(curve["axial_stress_MPa"], float)
+    strains = {"axial": np.asarray(curve["axial_strain"], float) * 100.0,
+               "lateral": np.asarray(curve["lateral_strain"], float) * 100.0,
+               "volumetric": analysis.volumetric_strain(curve) * 100.0}
+    fig = _new_figure(7.6, 4.5)
+    ax = fig.add_subplot()
+    for (name, e), color in zip(strains.items(), ("k", "tab:blue", "tab:green"), strict=True):
+        ax.plot(e, stress, "-", color=color, lw=1.4, label=f"{name} strain")
+    marks = (("UCS", s.get("ucs_MPa"), "tab:red"),
+             ("$\\sigma_{cd}$", s.get("crack_damage_MPa"), "tab:purple"),
+             ("$\\sigma_{ci}$", s.get("crack_initiation_MPa"), "tab:orange"))
+    for label, value, color in marks:
+        if value is not None and np.isfinite(value):
+            ax.axhline(value, color=color, lw=0.8, ls="--",
+                       label=f"{label} = {value:.3g} MPa")
+    ax.axvline(0.0, color="0.5", lw=0.6)
+    ax.set_xlabel("strain (%, compression +)")
+    ax.set_ylabel("axial stress (MPa, compression +)")
+    ax.set_ylim(bottom=0.0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # off the curves
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return _save(fig, path)

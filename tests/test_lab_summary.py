@@ -55,3 +55,12 @@ def test_volumetric_strain_is_plane_strain_sum():
     c = _curve()
     ev = analysis.volumetric_strain(c)
     np.testing.assert_allclose(ev, c["axial_strain"] + c["lateral_strain"], rtol=0, atol=1e-15)
+
+
+def test_lab_figure_is_written(tmp_path):
+    from rocksph_jax import plotting
+
+    c = _curve()
+    path = plotting.plot_lab(c, tmp_path / "lab.png",
+                             analysis.lab_summary(c, first_failure_strain=S_CI / E_MPA))
+    assert path.stat().st_size > 10_000
