@@ -4,18 +4,22 @@ A run compiles its chunked step function once per shape; with the cache a repeat
 same shapes (same case geometry, capacities, dtype and chunk length) loads the compiled program
 instead of compiling it again.
 
-Where: `$ROCKSPH_COMPILE_CACHE_DIR`, else `$XDG_CACHE_HOME/rocksph_jax/xla`, else
-`~/.cache/rocksph_jax/xla`. Off: `--no-compile-cache` or `ROCKSPH_COMPILE_CACHE=off` (also `0`,
+Where: `$ROCKSPH_COMPILE_CACHE_DIR`, else `$XDG_CACHE_HOME/rocksph_jax/xla/<host>`, else
+`~/.cache/rocksph_jax/xla/<host>`, with <host> a fingerprint of the CPU model and its
+instruction-set flags: a home folder shared by cluster nodes of different CPUs never hands one
+node a program compiled for another's instruction set. Off: `--no-compile-cache` or `ROCKSPH_COMPILE_CACHE=off` (also `0`,
 `false`, `no`). A cache directory the user already gave JAX (`JAX_COMPILATION_CACHE_DIR` or
 `jax.config`) is left as it is.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
+import platform
 from pathlib import Path
 
-__all__ = ["cache_dir", "enable"]
+__all__ = ["cache_dir", "enable", "host_fingerprint"]
 
 _OFF = {"0", "off", "false", "no"}
 
@@ -27,7 +31,22 @@ def cache_dir() -> Path | None:
     if os.environ.get("ROCKSPH_COMPILE_CACHE_DIR"):
         return Path(os.environ["ROCKSPH_COMPILE_CACHE_DIR"]).expanduser()
     base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "rocksph_jax" / "xla"
+    return Path(base) / "rocksph_jax" / "xla" / host_fingerprint()
+
+
+def host_fingerprint() -> str:
+    """12 hex digits from the machine type, CPU model and ISA flags (Linux /proc/cpuinfo)."""
+    text = platform.machine() + platform.processor()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith(("model name", "flags", "Features")):
+                    text += line
+                if line.strip() == "":
+                    break  # the first processor's block describes them all
+    except OSError:
+        pass
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
 def enable(directory: str | Path | None = None) -> Path | None:
