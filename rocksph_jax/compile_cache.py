@@ -7,7 +7,8 @@ instead of compiling it again.
 Where: `$ROCKSPH_COMPILE_CACHE_DIR`, else `$XDG_CACHE_HOME/rocksph_jax/xla/<host>`, else
 `~/.cache/rocksph_jax/xla/<host>`, with <host> a fingerprint of the CPU model and its
 instruction-set flags: a home folder shared by cluster nodes of different CPUs never hands one
-node a program compiled for another's instruction set. Off: `--no-compile-cache` or `ROCKSPH_COMPILE_CACHE=off` (also `0`,
+node a program compiled for another's instruction set. Off: `--no-compile-cache` or
+`ROCKSPH_COMPILE_CACHE=off` (also `0`,
 `false`, `no`). A cache directory the user already gave JAX (`JAX_COMPILATION_CACHE_DIR` or
 `jax.config`) is left as it is.
 """
