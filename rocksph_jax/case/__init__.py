@@ -1,0 +1,1 @@
+"""rocksph_jax.case."""
