@@ -1,4 +1,4 @@
-"""Rigid loading platens as analytic planes (paper eqs. 27-28, as resolved in DESIGN section 3).
+"""Rigid loading platens as analytic planes (paper eqs. 27-28; docs/platens.md).
 
 Bottom platen: the plane y = 0, fixed. Top platen: the plane y = H - d(t), d the downward
 platen displacement (`loading.platen_displacement`). A particle's gap to a plane is measured from
@@ -40,10 +40,10 @@ import math
 import jax
 import jax.numpy as jnp
 
-from rocksph_jax import kernels, smooth
-from rocksph_jax.gather import take
-from rocksph_jax.loading import platen_displacement, platen_velocity
-from rocksph_jax.state import YY, Model, Params
+from rocksph_jax.sph import kernels, smooth
+from rocksph_jax.sph.gather import take
+from rocksph_jax.sph.loading import platen_displacement, platen_velocity
+from rocksph_jax.sph.state import YY, Model, Params
 
 __all__ = [
     "PlatenForces",

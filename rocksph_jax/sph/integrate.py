@@ -31,10 +31,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rocksph_jax import contact, neighbours, physics
-from rocksph_jax.loading import platen_displacement, platen_velocity
-from rocksph_jax.materials.mixed import constitutive_update
-from rocksph_jax.state import FAIL_NONE, Model, Params, State
+from rocksph_jax.sph import contact, neighbours, physics
+from rocksph_jax.sph.loading import platen_displacement, platen_velocity
+from rocksph_jax.sph.materials.mixed import constitutive_update
+from rocksph_jax.sph.state import FAIL_NONE, Model, Params, State
 
 __all__ = ["Record", "step", "simulate", "initial_state", "cell_grid", "rebuild_neighbours"]
 

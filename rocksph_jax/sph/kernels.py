@@ -11,7 +11,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-__all__ = ["w", "dw_dr", "grad_w", "norm_2d"]
+__all__ = ["w", "dw_dr", "norm_2d"]
 
 
 def norm_2d(h: float) -> float:
@@ -36,10 +36,3 @@ def dw_dr(r: jax.Array, h: float) -> jax.Array:
     outer = -0.5 * jnp.maximum(2.0 - q, 0.0) ** 2
     return norm_2d(h) / h * jnp.where(q < 1.0, inner, outer)
 
-
-def grad_w(rij: jax.Array, r: jax.Array, h: float) -> jax.Array:
-    """grad_i W(x_i - x_j): rij (..., 2) = x_i - x_j, r (...) its safe norm (> 0 where used).
-
-    Returns (..., 2) in 1/m^3. Callers pass a safe r (no zeros) and mask padded pairs.
-    """
-    return (dw_dr(r, h) / r)[..., None] * rij

@@ -4,7 +4,8 @@
 * `velocity_gradient` and `density_rate` (continuity, paper eq. 4).
 * `acceleration`: momentum with Monaghan artificial viscosity and Monaghan/Gray artificial
   stress (paper eqs. 13-16), on the damage-weakened stress.
-* `xsph_correction`: XSPH with the sign that smooths (DESIGN; the paper's eq. 17 flips it).
+* `xsph_correction`: XSPH with the sign that smooths (the sign printed in the paper's eq. 17
+  would amplify the velocity differences it is meant to damp).
 * `ghost_acceleration`: the platen force of the mirror images (`contact.Ghosts`); the other
   rates take the same `ghosts` to complete the kernel of particles near a platen. The ghost
   table has one row per particle of a band near the platens (M rows, `Ghosts.rows`); its sums
@@ -20,11 +21,11 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from rocksph_jax import kernels
-from rocksph_jax.contact import Ghosts
-from rocksph_jax.gather import materialise, take
-from rocksph_jax.neighbours import NeighbourList
-from rocksph_jax.state import XX, XY, YY, Model, Params
+from rocksph_jax.sph import kernels
+from rocksph_jax.sph.contact import Ghosts
+from rocksph_jax.sph.gather import materialise, take
+from rocksph_jax.sph.neighbours import NeighbourList
+from rocksph_jax.sph.state import XX, XY, YY, Model, Params
 
 __all__ = [
     "Pairs",

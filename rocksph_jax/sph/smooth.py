@@ -5,10 +5,11 @@ Every switch takes its argument already divided by a natural scale (so it is dim
 
     relu(x)   = max(x, 0)      ->  softplus(s x) / s
     step(x)   = [x > 0]        ->  sigmoid(s x)
-    sign(x)   = sign(x)        ->  tanh(s x)
-    minimum(a, b)              ->  a - relu(a - b)
+    clip01(x) = clip(x, 0, 1)  ->  relu(x) - relu(x - 1)
+    minimum_nonneg(a, b)       ->  p-norm soft minimum (exactly 0 when a or b is 0)
 
-As s grows each twin converges to its hard switch (tests/test_smooth.py).
+As s grows each twin converges to its hard switch; in the SPH specimen the smooth curve
+approaches the hard one (tests/test_smooth_switches.py).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["relu", "step", "sign", "minimum", "clip01", "minimum_nonneg"]
+__all__ = ["relu", "step", "clip01", "minimum_nonneg"]
 
 
 def relu(x: jax.Array, sharpness: float | None) -> jax.Array:
@@ -29,17 +30,6 @@ def step(x: jax.Array, sharpness: float | None) -> jax.Array:
     if sharpness is None:
         return (x > 0).astype(x.dtype)
     return jax.nn.sigmoid(sharpness * x)
-
-
-def sign(x: jax.Array, sharpness: float | None) -> jax.Array:
-    if sharpness is None:
-        return jnp.sign(x)
-    return jnp.tanh(sharpness * x)
-
-
-def minimum(a: jax.Array, b: jax.Array, sharpness: float | None) -> jax.Array:
-    """min(a, b) for arguments already in a common natural scale."""
-    return a - relu(a - b, sharpness)
 
 
 def clip01(x: jax.Array, sharpness: float | None) -> jax.Array:

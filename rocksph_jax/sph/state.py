@@ -20,7 +20,7 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 
-from rocksph_jax.neighbours import NeighbourList
+from rocksph_jax.sph.neighbours import NeighbourList
 
 __all__ = ["Model", "Params", "State", "XX", "YY", "XY", "ZZ"]
 
@@ -72,7 +72,7 @@ class Model:
     neighbour_capacity: int = 32
     cell_capacity: int = 12
     skin_over_dx: float = 0.3
-    record_every: int = 10
+    record_every: int = 20  # the case default (numerics.record_every)
     friction_slip_velocity_m_s: float = 1e-3
     grid_margin_m: float = 0.0
 
@@ -173,7 +173,8 @@ class Params:
 
     @staticmethod
     def create(dtype=jnp.float32, **values: float) -> Params:
-        """Validated constructor; every field must be given (see `defaults.py` for a full set)."""
+        """Validated constructor; every field must be given (`rocksph_jax.case.config.build`
+        fills them from a case)."""
         names = [f.name for f in dataclasses.fields(Params)]
         missing = sorted(set(names) - set(values))
         unknown = sorted(set(values) - set(names))
@@ -185,8 +186,9 @@ class Params:
         _check(v["density_kg_m3"] > 0, "material.density_kg_m3", "> 0", v["density_kg_m3"])
         _check(v["bulk_modulus_pa"] > 0, "material.bulk_modulus", "> 0", v["bulk_modulus_pa"])
         _check(v["shear_modulus_pa"] > 0, "material.shear_modulus", "> 0", v["shear_modulus_pa"])
-        K, G = v["bulk_modulus_pa"], v["shear_modulus_pa"]
-        nu = (3 * K - 2 * G) / (2 * (3 * K + G))
+        from rocksph_jax.sph.materials.elastic import poisson_ratio  # elastic imports state
+
+        nu = poisson_ratio(v["bulk_modulus_pa"], v["shear_modulus_pa"])
         _check(-1.0 < nu < 0.5, "material (bulk, shear) moduli", "Poisson ratio in (-1, 0.5)", nu)
         _check(v["cohesion_pa"] > 0, "material.cohesion", "> 0", v["cohesion_pa"])
         _check(

@@ -4,7 +4,7 @@ softening, Grady-Kipp tensile damage, their coupling, and single material point 
 Stress (..., 4) = (xx, yy, xy, zz) in Pa, tension positive; see docs/materials.md.
 """
 
-from rocksph_jax.materials.drucker_prager import (
+from rocksph_jax.sph.materials.drucker_prager import (
     dp_constants,
     plane_strain_ucs,
     return_factors,
@@ -15,7 +15,7 @@ from rocksph_jax.materials.drucker_prager import (
     xi,
     yield_function,
 )
-from rocksph_jax.materials.elastic import (
+from rocksph_jax.sph.materials.elastic import (
     compose,
     deviator,
     invariants,
@@ -28,7 +28,7 @@ from rocksph_jax.materials.elastic import (
     sqrt_j2,
     youngs_modulus,
 )
-from rocksph_jax.materials.grady_kipp import (
+from rocksph_jax.sph.materials.grady_kipp import (
     EPS_SCALE,
     crack_speed,
     damage_cbrt_rate,
@@ -37,13 +37,13 @@ from rocksph_jax.materials.grady_kipp import (
     gk_log_alpha,
     local_tensile_strain,
 )
-from rocksph_jax.materials.mixed import (
+from rocksph_jax.sph.materials.mixed import (
     constitutive_update,
     damage_diagnostic,
     mean_weight,
     weaken,
 )
-from rocksph_jax.materials.point import material_point, uniaxial_plane_strain_point
+from rocksph_jax.sph.materials.point import material_point, uniaxial_plane_strain_point
 
 __all__ = [
     "EPS_SCALE",

@@ -11,7 +11,7 @@ I1 <- I1 - 9 K alpha_psi d_lambda, eps_p <- eps_p + xi d_lambda (eq. 21, xi of e
 Tension modes: 'paper' corrects only F > 0 and I1 < 0 (a tensile mean is Grady-Kipp's);
 'cap' corrects everywhere after Bui's tension cap I1 <= k_c / alpha_phi.
 
-Smooth twins (sharpness s not None) use `rocksph_jax.smooth` with the natural stress scale
+Smooth twins (sharpness s not None) use `rocksph_jax.sph.smooth` with the natural stress scale
 k_c0 = k_c(c0): F_+ = k_c0 relu(F / k_c0), gate step(-I1 / (3 k_c0)), cap excess
 k_c0 relu((alpha I1 - k_c) / k_c0). The hard model is the limit s -> infinity.
 """
@@ -23,9 +23,9 @@ import math
 import jax
 import jax.numpy as jnp
 
-from rocksph_jax import smooth
-from rocksph_jax.materials.elastic import compose, deviator, invariants, safe_sqrt
-from rocksph_jax.state import Params
+from rocksph_jax.sph import smooth
+from rocksph_jax.sph.materials.elastic import compose, deviator, invariants, safe_sqrt
+from rocksph_jax.sph.state import Params
 
 __all__ = [
     "dp_constants",

@@ -13,7 +13,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from rocksph_jax.state import XX, XY, YY, ZZ
+from rocksph_jax.sph.state import XX, XY, YY, ZZ
 
 __all__ = [
     "TINY_PA2",

@@ -16,9 +16,9 @@ import math
 import jax
 import jax.numpy as jnp
 
-from rocksph_jax import smooth
-from rocksph_jax.materials.elastic import max_principal
-from rocksph_jax.state import Params
+from rocksph_jax.sph import smooth
+from rocksph_jax.sph.materials.elastic import max_principal
+from rocksph_jax.sph.state import Params
 
 __all__ = [
     "EPS_SCALE",

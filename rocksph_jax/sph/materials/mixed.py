@@ -24,12 +24,12 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from rocksph_jax import smooth
-from rocksph_jax.gather import materialise
-from rocksph_jax.materials.drucker_prager import return_factors, switch_scale_pa, xi
-from rocksph_jax.materials.elastic import compose, deviator, invariants, jaumann_rate, safe_sqrt
-from rocksph_jax.materials.grady_kipp import damage_cbrt_rate, local_tensile_strain
-from rocksph_jax.state import FAIL_NONE, FAIL_SHEAR, FAIL_TENSILE, Model, Params
+from rocksph_jax.sph import smooth
+from rocksph_jax.sph.gather import materialise
+from rocksph_jax.sph.materials.drucker_prager import return_factors, switch_scale_pa, xi
+from rocksph_jax.sph.materials.elastic import compose, deviator, invariants, jaumann_rate, safe_sqrt
+from rocksph_jax.sph.materials.grady_kipp import damage_cbrt_rate, local_tensile_strain
+from rocksph_jax.sph.state import FAIL_NONE, FAIL_SHEAR, FAIL_TENSILE, Model, Params
 
 __all__ = [
     "TENSILE_FAIL_DAMAGE",

@@ -15,8 +15,8 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from rocksph_jax.materials.mixed import constitutive_update
-from rocksph_jax.state import XX, YY, Model, Params
+from rocksph_jax.sph.materials.mixed import constitutive_update
+from rocksph_jax.sph.state import XX, YY, Model, Params
 
 __all__ = ["material_point", "uniaxial_plane_strain_point"]
 
