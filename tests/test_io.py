@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from rocksph_jax import io
+from rocksph_jax.io import curves as io_curves
 
 DX = 2.5e-3  # m
 
@@ -153,7 +154,7 @@ def test_synthetic_atomic_write_keeps_old_file_on_failure(tmp_path, monkeypatch)
     def boom(params):
         raise RuntimeError("disk full (simulated)")
 
-    monkeypatch.setattr(io, "_param_lines", boom)  # fails after the first header lines
+    monkeypatch.setattr(io_curves, "_param_lines", boom)  # fails after the first header lines
     with pytest.raises(RuntimeError, match="simulated"):
         io.write_curve_csv(csv, synthetic_curve(), synthetic_meta())
     assert csv.read_text() == text

@@ -1,4 +1,4 @@
-"""Host-side input/output: stress-strain CSV, one HDF5 file per run, legacy VTK, lab curves.
+"""The run file: one HDF5 file per run (`run.h5`): case, parameters, curve, snapshots, restart.
 
 numpy/h5py only (no jax). Every file is written atomically: into a temporary file in the target
 directory, then `os.replace`d over the target, so a crash or an exception never leaves a
@@ -26,53 +26,41 @@ vertex cells, so ParaView's VTKHDF reader can open the run file directly. `expor
 every snapshot as legacy ASCII .vtk POLYDATA plus a `.vtk.series` file for ParaView.
 """
 
+
 from __future__ import annotations
 
 import contextlib
 import datetime
 import json
-import math
 import os
 import platform
-import re
 import shutil
 import socket
-import tempfile
 import tomllib
-import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import h5py
 import numpy as np
 
+from rocksph_jax.io.curves import (
+    CURVE_COLUMNS,
+    CURVE_UNITS,
+    param_unit,
+    validate_curve,
+    validate_meta,
+)
+from rocksph_jax.io.files import atomic_path
+
 __all__ = [
-    "CURVE_COLUMNS", "CURVE_UNITS", "SNAPSHOT_ARRAYS", "FORMAT_NAME", "FORMAT_VERSION",
-    "atomic_path", "param_unit", "validate_curve", "validate_snapshot", "validate_meta",
-    "write_curve_csv", "read_curve_csv", "write_run", "update_run", "append_snapshot",
-    "read_run", "read_run_case", "export_vtk", "read_experimental_curve",
+    "SNAPSHOT_ARRAYS", "FORMAT_NAME", "FORMAT_VERSION", "validate_snapshot", "write_run",
+    "update_run", "append_snapshot", "read_run", "read_run_case",
 ]
 
-MAX_CURVE_STRAIN = 1.0  # a measured axial strain (fraction) above this is a unit slip
-MAX_CURVE_STRESS_MPA = 5000.0  # no rock carries 5 GPa in uniaxial compression: Pa or kPa
 FORMAT_NAME = "rocksph_jax run"
 FORMAT_VERSION = 1
 
-CURVE_COLUMNS: tuple[str, ...] = (
-    "axial_strain", "axial_stress_MPa", "lateral_strain", "time_s",
-    "top_force_N_per_m", "bottom_force_N_per_m", "kinetic_energy", "external_work",
-)
-CURVE_UNITS: dict[str, str] = {
-    "axial_strain": "1 (fraction; platen displacement / initial height; compression positive)",
-    "axial_stress_MPa": "MPa (top platen reaction / specimen width; compression positive)",
-    "lateral_strain": "1 (fraction; compression positive, so widening is negative)",
-    "time_s": "s",
-    "top_force_N_per_m": "N/m (per metre thickness; compression positive)",
-    "bottom_force_N_per_m": "N/m (per metre thickness; compression positive)",
-    "kinetic_energy": "J/m (per metre thickness)",
-    "external_work": "J/m (work done by the platens, per metre thickness)",
-}
 # name -> (trailing shape, unit, integer?)
 SNAPSHOT_ARRAYS: dict[str, tuple[tuple[int, ...], str, bool]] = {
     "positions": ((2,), "m", False),
@@ -82,83 +70,6 @@ SNAPSHOT_ARRAYS: dict[str, tuple[tuple[int, ...], str, bool]] = {
     "plastic_strain": ((), "1", False),
     "fail_mode": ((), "0 intact, 1 tensile first, 2 shear first", True),
 }
-_META_KEYS = ("version", "jax_version", "dtype", "case", "params")
-# Units of the Params fields that the suffix rule cannot tell (e.g. `weibull_m` is not metres).
-_KNOWN_UNITS = {"weibull_log10_k": "log10(m^-3)", "weibull_m": "1", "softening_threshold": "1"}
-_UNIT_SUFFIXES = (
-    ("_kg_m3", "kg/m^3"), ("_m_s", "m/s"), ("_j_m", "J/m"), ("_pa", "Pa"), ("_rad", "rad"),
-    ("_mm", "mm"), ("_s", "s"),
-)
-
-
-# ----------------------------------------------------------------------------- helpers
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path next to `path`; on success `os.replace` it onto `path`.
-
-    On any exception the temporary file is removed and an existing `path` is left untouched.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        yield tmp
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file normal permissions
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        raise
-
-
-def param_unit(name: str) -> str:
-    """SI unit of a parameter from its name's suffix (`cohesion_pa` -> 'Pa'); '1' if none."""
-    if name in _KNOWN_UNITS:
-        return _KNOWN_UNITS[name]
-    for suffix, unit in _UNIT_SUFFIXES:
-        if name.endswith(suffix):
-            return unit
-    return "1"
-
-
-def _param_lines(params: Mapping[str, Any]) -> list[str]:
-    lines = []
-    for name, value in params.items():
-        v = float(value)
-        unit = param_unit(name)
-        extra = ""
-        if unit == "Pa":
-            extra = f"  ({v / 1e6:.6g} MPa)"
-        elif unit == "rad":
-            extra = f"  ({math.degrees(v):.6g} deg)"
-        lines.append(f"{name} = {v!r} {unit}{extra}")
-    return lines
-
-
-def validate_curve(curve: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """Check the curve contract; return float64 copies in `CURVE_COLUMNS` order."""
-    missing = [c for c in CURVE_COLUMNS if c not in curve]
-    unknown = sorted(set(curve) - set(CURVE_COLUMNS))
-    if missing or unknown:
-        raise ValueError(
-            f"curve keys: missing {missing}, unknown {unknown}; "
-            f"allowed exactly {list(CURVE_COLUMNS)}"
-        )
-    out = {c: np.asarray(curve[c], dtype=np.float64) for c in CURVE_COLUMNS}
-    n = len(out[CURVE_COLUMNS[0]]) if out[CURVE_COLUMNS[0]].ndim == 1 else -1
-    for c, a in out.items():
-        if a.ndim != 1 or len(a) != n:
-            raise ValueError(
-                f"curve['{c}'] has shape {a.shape}; all curve columns must be 1D of length "
-                f"{n} (the length of '{CURVE_COLUMNS[0]}')"
-            )
-    return out
 
 
 def validate_snapshot(snap: Mapping[str, Any], index: int = 0) -> dict[str, Any]:
@@ -190,21 +101,6 @@ def validate_snapshot(snap: Mapping[str, Any], index: int = 0) -> dict[str, Any]
     return out
 
 
-def validate_meta(meta: Mapping[str, Any]) -> None:
-    """Check that meta has the required keys and float-convertible params."""
-    missing = [k for k in _META_KEYS if k not in meta]
-    if missing:
-        raise ValueError(f"meta: missing key(s) {missing}; required {list(_META_KEYS)}")
-    if not isinstance(meta["case"], Mapping):
-        raise ValueError(
-            f"meta['case'] must be a dict (the resolved TOML), got {type(meta['case']).__name__}"
-        )
-    for name, value in meta["params"].items():
-        try:
-            float(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"meta['params']['{name}'] = {value!r} is not a number") from None
-
 
 def _provenance(meta: Mapping[str, Any]) -> dict[str, str]:
     return {
@@ -216,57 +112,7 @@ def _provenance(meta: Mapping[str, Any]) -> dict[str, str]:
     }
 
 
-# ----------------------------------------------------------------------------- CSV
-def write_curve_csv(
-    path: str | os.PathLike, curve: Mapping[str, Any], meta: Mapping[str, Any]
-) -> Path:
-    """Write `stress_strain.csv`: a '#' header (units, signs, provenance, parameters), one line of
-    column names, then one row per recorded sample (shortest round-trip float repr)."""
-    data = validate_curve(curve)
-    validate_meta(meta)
-    path = Path(path)
-    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="\n") as f:
-        f.write("# rocksph_jax stress-strain curve: 2D plane-strain uniaxial compression\n")
-        f.write("# sign convention: compression positive (axial and lateral strain, stress,"
-                " platen forces); widening gives negative lateral_strain\n")
-        f.write("# columns (unit):\n")
-        for c in CURVE_COLUMNS:
-            f.write(f"#   {c}: {CURVE_UNITS[c]}\n")
-        for key in ("version", "jax_version", "dtype"):
-            f.write(f"# {key}: {meta[key]}\n")
-        f.write("# parameters (SI):\n")
-        for line in _param_lines(meta["params"]):
-            f.write(f"#   {line}\n")
-        f.write(",".join(CURVE_COLUMNS) + "\n")
-        cols = [data[c] for c in CURVE_COLUMNS]
-        for row in zip(*cols, strict=True):
-            f.write(",".join(repr(float(v)) for v in row) + "\n")
-    return path
 
-
-def read_curve_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Read a `stress_strain.csv` written by `write_curve_csv` (skips '#' lines)."""
-    path = Path(path)
-    lines = [ln for ln in path.read_text(encoding="utf-8").splitlines()
-             if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
-        raise ValueError(f"{path}: no column-name line; expected {','.join(CURVE_COLUMNS)}")
-    names = [s.strip() for s in lines[0].split(",")]
-    if sorted(names) != sorted(CURVE_COLUMNS):
-        raise ValueError(f"{path}: columns {names}; expected {list(CURVE_COLUMNS)}")
-    rows = []
-    for i, ln in enumerate(lines[1:], start=2):
-        fields = ln.split(",")
-        if len(fields) != len(names):
-            raise ValueError(
-                f"{path}: data line {i} has {len(fields)} fields, expected {len(names)}"
-            )
-        rows.append([float(s) for s in fields])
-    arr = np.array(rows, dtype=np.float64).reshape(len(rows), len(names))
-    return {c: arr[:, names.index(c)].copy() for c in CURVE_COLUMNS}
-
-
-# ----------------------------------------------------------------------------- HDF5
 def _toml_ready(obj: Any) -> Any:
     """numpy -> python, Path -> str, None values dropped (TOML has no null)."""
     if isinstance(obj, Mapping):
@@ -302,6 +148,23 @@ def _write_attrs_tree(group: h5py.Group, tree: Mapping[str, Any]) -> None:
                 group.attrs[key] = json.dumps(value, default=str)
 
 
+def vtk_point_arrays(snap: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """Point data shared by VTKHDF and legacy VTK: SI units, stress tension positive."""
+    s = np.asarray(snap["stress"], dtype=np.float64)
+    xx, yy, xy, zz = s.T
+    mean = (xx + yy + zz) / 3.0
+    j2 = 0.5 * ((xx - mean) ** 2 + (yy - mean) ** 2 + (zz - mean) ** 2) + xy**2
+    u = np.asarray(snap["displacement"], dtype=np.float64)
+    return {
+        "damage": np.asarray(snap["damage"], dtype=np.float64),
+        "plastic_strain": np.asarray(snap["plastic_strain"], dtype=np.float64),
+        "fail_mode": np.asarray(snap["fail_mode"], dtype=np.int32),
+        "displacement": np.column_stack([u, np.zeros(len(u))]),
+        "stress": s,
+        "von_mises": np.sqrt(3.0 * j2),
+    }
+
+
 def _write_vtkhdf(f: h5py.File, snap: Mapping[str, Any]) -> None:
     """Last snapshot as a VTKHDF 1.0 UnstructuredGrid of vertex cells (ParaView reader)."""
     if "VTKHDF" in f:
@@ -320,7 +183,7 @@ def _write_vtkhdf(f: h5py.File, snap: Mapping[str, Any]) -> None:
     g["Offsets"] = np.arange(n + 1, dtype=np.int64)
     g["Types"] = np.ones(n, dtype=np.uint8)  # VTK_VERTEX
     pd = g.create_group("PointData")
-    for name, arr in _vtk_point_arrays(snap).items():
+    for name, arr in vtk_point_arrays(snap).items():
         pd[name] = arr
     fd = g.create_group("FieldData")
     fd["TimeValue"] = np.array([float(snap["time_s"])])
@@ -494,184 +357,3 @@ def read_run(path: str | os.PathLike) -> dict[str, Any]:
                 "dtype": prov["dtype"], "case": case, "params": params}
     return {"meta": meta, "curve": curve, "snapshots": snaps, "restart": restart,
             "provenance": prov, "path": str(path)}
-
-
-# ----------------------------------------------------------------------------- VTK
-def _vtk_point_arrays(snap: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """Point data shared by VTKHDF and legacy VTK: SI units, stress tension positive."""
-    s = np.asarray(snap["stress"], dtype=np.float64)
-    xx, yy, xy, zz = s.T
-    mean = (xx + yy + zz) / 3.0
-    j2 = 0.5 * ((xx - mean) ** 2 + (yy - mean) ** 2 + (zz - mean) ** 2) + xy**2
-    u = np.asarray(snap["displacement"], dtype=np.float64)
-    return {
-        "damage": np.asarray(snap["damage"], dtype=np.float64),
-        "plastic_strain": np.asarray(snap["plastic_strain"], dtype=np.float64),
-        "fail_mode": np.asarray(snap["fail_mode"], dtype=np.int32),
-        "displacement": np.column_stack([u, np.zeros(len(u))]),
-        "stress": s,
-        "von_mises": np.sqrt(3.0 * j2),
-    }
-
-
-def _fmt_rows(a: np.ndarray) -> str:
-    a = a.reshape(len(a), -1)
-    return "\n".join(" ".join(repr(float(v)) for v in row) for row in a) + "\n"
-
-
-def export_vtk(
-    run: Mapping[str, Any], out_dir: str | os.PathLike, prefix: str = "snapshot"
-) -> list[Path]:
-    """Write each snapshot of `run` (a `read_run` result or a dict with 'snapshots') as legacy
-    ASCII VTK POLYDATA with VERTICES (`<prefix>_NNNNNN.vtk`, coordinates in m, fields SI,
-    stress tension positive as a symmetric 3x3 tensor) plus `<prefix>.vtk.series` listing the
-    times (s) for ParaView. Returns the .vtk paths."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    written, series = [], []
-    for i, raw in enumerate(run["snapshots"]):
-        snap = validate_snapshot(raw, i)
-        pos = np.asarray(snap["positions"], dtype=np.float64)
-        n = len(pos)
-        pa = _vtk_point_arrays(snap)
-        xx, yy, xy, zz = pa["stress"].T
-        z = np.zeros(n)
-        tensor = np.column_stack([xx, xy, z, xy, yy, z, z, z, zz])
-        name = f"{prefix}_{i:06d}.vtk"
-        with atomic_path(out / name) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as f:
-            f.write("# vtk DataFile Version 3.0\n")
-            f.write(f"rocksph_jax snapshot step {snap['step']} time {snap['time_s']!r} s\n")
-            f.write("ASCII\nDATASET POLYDATA\n")
-            f.write(f"FIELD FieldData 2\nTIME 1 1 double\n{snap['time_s']!r}\n")
-            f.write(f"CYCLE 1 1 int\n{snap['step']}\n")
-            f.write(f"POINTS {n} double\n")
-            f.write(_fmt_rows(np.column_stack([pos, z])))
-            f.write(f"VERTICES {n} {2 * n}\n")
-            f.write("".join(f"1 {j}\n" for j in range(n)))
-            f.write(f"POINT_DATA {n}\n")
-            for key in ("damage", "plastic_strain", "von_mises"):
-                f.write(f"SCALARS {key} double 1\nLOOKUP_TABLE default\n")
-                f.write(_fmt_rows(pa[key]))
-            f.write("SCALARS fail_mode int 1\nLOOKUP_TABLE default\n")
-            f.write("\n".join(str(int(v)) for v in pa["fail_mode"]) + "\n")
-            f.write("VECTORS displacement double\n")
-            f.write(_fmt_rows(pa["displacement"]))
-            f.write("TENSORS stress double\n")
-            f.write(_fmt_rows(tensor))
-        written.append(out / name)
-        series.append({"name": name, "time": float(snap["time_s"])})
-    with atomic_path(out / f"{prefix}.vtk.series") as tmp:
-        tmp.write_text(json.dumps({"file-series-version": "1.0", "files": series}, indent=1))
-    return written
-
-
-# ----------------------------------------------------------------------------- lab curves
-_NUM = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$|^[+-]?(nan|inf|infinity)$", re.I)
-
-
-def _split(line: str) -> list[str]:
-    if ";" in line:  # semicolon CSV, possibly with decimal commas (European locales)
-        return [s.strip().replace(",", ".") for s in line.split(";")]
-    if "," in line:
-        return [s.strip() for s in line.split(",")]
-    return line.split()
-
-
-def read_experimental_curve(
-    path: str | os.PathLike, strain_unit: Literal["fraction", "percent"] = "fraction"
-) -> tuple[np.ndarray, np.ndarray]:
-    """Read a measured curve: columns `axial_strain, axial_stress_MPa`, compression positive.
-
-    Accepts comma, semicolon (decimal commas allowed) or whitespace separators, '#' comments,
-    an optional header line (named columns are picked by name; any other header such as
-    WebPlotDigitizer's 'X,Y' means strain then stress) and header-less two-column exports.
-    `strain_unit` declares the strain column: 'fraction' or 'percent' (divided by 100).
-    Returns (axial_strain as a fraction, axial_stress in MPa), float64, in file order.
-    Raises ValueError naming the file, line and column for: a missing file, a directory, a
-    binary file, no data, fewer than 3 rows, a missing column, a non-number, NaN/inf,
-    decreasing strain, negative strain or stress, strain above 1 (as a fraction) or stress above
-    5000 MPa (a unit slip).
-    """
-    if strain_unit not in ("fraction", "percent"):
-        raise ValueError(
-            f"strain_unit = {strain_unit!r} is out of range: allowed 'fraction' or 'percent'"
-        )
-    path = Path(path)
-    if not path.exists():
-        raise ValueError(f"{path}: curve file not found (allowed: a CSV of axial_strain, "
-                         "axial_stress_MPa)")
-    if path.is_dir():
-        raise ValueError(f"{path}: is a directory; allowed: a curve CSV file")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as err:
-        raise ValueError(f"{path}: not a text CSV (not UTF-8 at byte {err.start}); allowed: a "
-                         "CSV of axial_strain, axial_stress_MPa") from None
-    rows = [(i, _split(ln)) for i, ln in enumerate(text.splitlines(), start=1)
-            if ln.strip() and not ln.lstrip().startswith("#")]
-    if not rows:
-        raise ValueError(f"{path}: no data rows (empty file or only comments)")
-    cols = (0, 1)
-    first_line, first = rows[0]
-    numeric = [bool(_NUM.match(s)) for s in first]
-    if any(numeric) and not all(numeric):
-        c = numeric.index(False)
-        label = ("axial_strain", "axial_stress_MPa")[c] if c < 2 else f"column {c + 1}"
-        raise ValueError(f"{path}: line {first_line}, column '{label}': cannot read "
-                         f"{first[c]!r} as a number")
-    if not any(numeric):
-        names = [s.strip().strip('"').lower() for s in first]
-        if "axial_strain" in names and "axial_stress_mpa" in names:
-            cols = (names.index("axial_strain"), names.index("axial_stress_mpa"))
-        elif len(first) != 2:
-            raise ValueError(f"{path}: header line {first_line} has {len(first)} columns {first};"
-                             " name them axial_strain, axial_stress_MPa or give exactly 2")
-        rows = rows[1:]
-    if len(rows) < 3:
-        raise ValueError(f"{path}: {len(rows)} data row(s); at least 3 are needed")
-    labels = ("axial_strain", "axial_stress_MPa")
-    values = np.empty((len(rows), 2))
-    for r, (line_no, fields) in enumerate(rows):
-        if len(fields) < 2:
-            raise ValueError(f"{path}: line {line_no} has {len(fields)} column(s); expected 2 "
-                             "(axial_strain, axial_stress_MPa)")
-        if cols == (0, 1) and len(fields) > 2:
-            raise ValueError(f"{path}: line {line_no} has {len(fields)} columns; expected 2, or a "
-                             "header naming axial_strain and axial_stress_MPa")
-        for k, (c, label) in enumerate(zip(cols, labels, strict=True)):
-            s = fields[c] if c < len(fields) else ""
-            if not _NUM.match(s):
-                raise ValueError(f"{path}: line {line_no}, column '{label}': cannot read {s!r} "
-                                 "as a number")
-            v = float(s)
-            if not math.isfinite(v):
-                raise ValueError(f"{path}: line {line_no}, column '{label}': {s!r} is not finite")
-            values[r, k] = v
-    strain, stress = values[:, 0], values[:, 1]
-    if strain_unit == "percent":
-        strain = strain / 100.0
-    for r in range(1, len(rows)):
-        if strain[r] < strain[r - 1]:
-            now, prev = float(values[r, 0]), float(values[r - 1, 0])
-            raise ValueError(f"{path}: non-monotone strain at line {rows[r][0]} (column "
-                             f"'axial_strain' {now!r} < previous {prev!r}); strain must be "
-                             "non-decreasing (sort or clean the digitised points)")
-    for k, arr in ((0, strain), (1, stress)):
-        if (arr < 0).any():
-            r = int(np.argmax(arr < 0))
-            raise ValueError(f"{path}: line {rows[r][0]}, column '{labels[k]}' = "
-                             f"{float(values[r, k])!r} is negative; curves are compression "
-                             "positive (flip the sign)")
-    for k, arr, hi, hint in ((0, strain, MAX_CURVE_STRAIN, "a fraction; percent values need "
-                              "strain_unit='percent' (--strain-unit percent)"),
-                             (1, stress, MAX_CURVE_STRESS_MPA, "MPa; is it in kPa or Pa?")):
-        if (arr > hi).any():
-            r = int(np.argmax(arr > hi))
-            raise ValueError(f"{path}: line {rows[r][0]}, column '{labels[k]}' = "
-                             f"{float(values[r, k])!r} is out of range: allowed [0, {hi:g}] "
-                             f"({hint})")
-    if strain_unit == "fraction" and strain.max() > 0.1:
-        warnings.warn(f"{path}: max axial strain {strain.max():.3g} as a fraction is "
-                      f"{100 * strain.max():.3g} %; did you mean strain_unit='percent'?",
-                      stacklevel=2)
-    return strain.copy(), stress.copy()
