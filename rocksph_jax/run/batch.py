@@ -16,11 +16,13 @@ chunks, in one of two ways:
   too: the compile key is the Model and the chunk length, shared by the group).
 * `mode="auto"` (default): `vmap` on an accelerator (GPU/TPU), `loop` on CPU.
 
-Both give the same curves (float64: to round-off; tested). After each chunk the host checks,
-per member: neighbour overflow (capacities grow for the whole group and the chunk is rerun),
-non-finite values (that member stops with its error recorded; the others go on), the first
-failed particle (`fail_mode > 0`, so the crack initiation stress is known to one chunk), and
-platen-friction diagnostics (`platen_friction_check`).
+Both give the same curves (float64: to round-off; tested) and run through the one chunk loop
+(`rocksph_jax.run.chunks.chunk_loop`): after each chunk, per member, a neighbour, cell or
+ghost-band overflow grows the capacities for the whole group and reruns the chunk (with the
+retry limit), and the guards (non-finite, speed, domain) stop a member with the guard's message
+recorded in its result while the others go on. The host also notes the first failed particle
+(`fail_mode > 0`, so the crack initiation stress is known to one chunk) and platen-friction
+diagnostics (`platen_friction_check`).
 """
 
 from __future__ import annotations
@@ -36,10 +38,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rocksph_jax import contact, runner
-from rocksph_jax.config import Setup
-from rocksph_jax.integrate import initial_state, rebuild_neighbours, simulate
-from rocksph_jax.state import Model, Params, State
+from rocksph_jax.case.config import Setup
+from rocksph_jax.run import chunks, records
+from rocksph_jax.run.diagnostics import platen_friction_check
+from rocksph_jax.sph.integrate import initial_state
+from rocksph_jax.sph.state import Model, Params, State
 
 __all__ = [
     "BatchMode",
@@ -49,7 +52,6 @@ __all__ = [
     "stack_params",
     "resolve_mode",
     "run_batch",
-    "platen_friction_check",
 ]
 
 BatchMode = Literal["auto", "vmap", "loop"]
@@ -59,7 +61,7 @@ BatchMode = Literal["auto", "vmap", "loop"]
 class MemberResult:
     """One member of a batch after its run.
 
-    `curve`: the I/O curve (compression positive, MPa; `runner.record_to_curve`).
+    `curve`: the I/O curve (compression positive, MPa; `records.record_to_curve`).
     `first_failure_steps`: (start, end) step of the host chunk in which the first particle
     failed (fail_mode > 0), or None if none failed. `chunk_stats`: one dict per chunk (step,
     failed-particle counts, platen friction diagnostics). `error`: None, or why the member
@@ -117,53 +119,6 @@ def resolve_mode(mode: str) -> str:
 # ---- per-chunk host checks ----------------------------------------------------------------
 
 
-_platen_forces = jax.jit(contact.platen_forces, static_argnums=0)
-
-
-@jax.jit
-def _sign_stats(fx, fy, vx, x, ux, centre, v_eps):
-    contact_ = fy != 0
-    slip = contact_ & (jnp.abs(vx) > v_eps) & (fx != 0)
-    side = jnp.sign(x - centre)
-    n_slip = jnp.sum(slip)
-    opposes = jnp.where(n_slip > 0, jnp.sum(slip & (fx * vx < 0)) / jnp.maximum(n_slip, 1),
-                        jnp.nan)
-    fabs = jnp.sum(jnp.where(contact_, jnp.abs(fx), 0.0))
-    inward = jnp.where(fabs > 0, -jnp.sum(jnp.where(contact_, fx * side, 0.0))
-                       / jnp.maximum(fabs, 1e-30), jnp.nan)
-    outward_u = jnp.sum(jnp.where(contact_, ux * side, 0.0)) / jnp.maximum(jnp.sum(contact_), 1)
-    mobilised = fabs / jnp.maximum(jnp.sum(jnp.where(contact_, jnp.abs(fy), 0.0)), 1e-30)
-    return n_slip, opposes, inward, outward_u, mobilised
-
-
-def platen_friction_check(model: Model, params: Params, state: State) -> dict[str, float]:
-    """Direction of the platen friction on the particles touching a platen, at this state.
-
-    Returns `friction_opposes_slip` (fraction of sliding contact particles, |v_x| > the slip
-    velocity scale, whose friction force points against their lateral velocity; 1 = Coulomb
-    friction as it must be), `friction_inward` (-sum f_x sign(x - W/2) / sum |f_x| over the
-    contact particles: +1 = all friction points to the specimen's centre line, i.e. it resists
-    the lateral expansion and confines the ends; -1 = it pushes them apart), `contact_outward_mm`
-    (mean u_x sign(x - W/2) of the contact particles, mm: > 0 = the ends widen), and
-    `friction_mobilised` (sum |f_t| / sum |f_n| over them: <= mu; = mu at full sliding).
-    """
-    if not (model.platens and model.friction):
-        return {}
-    t = state.step.astype(params.dt_s.dtype) * params.dt_s
-    pf = _platen_forces(model, params, state.positions, state.v, state.mass_kg_m, t)
-    n_slip, opp, inward, outward, mob = _sign_stats(
-        pf.force[:, 0], pf.force[:, 1], state.v[:, 0], state.positions[:, 0], state.u[:, 0],
-        0.5 * model.width_m, model.friction_slip_velocity_m_s,
-    )
-    return {
-        "friction_sliding_particles": int(n_slip),
-        "friction_opposes_slip": float(opp),
-        "friction_inward": float(inward),
-        "contact_outward_mm": float(outward) * 1e3,
-        "friction_mobilised": float(mob),
-    }
-
-
 def _chunk_stats(model: Model, params: Params, state: State) -> dict:
     fm = np.asarray(state.fail_mode)
     out = {"step": int(state.step), "n_tensile": int(np.sum(fm == 1)),
@@ -200,22 +155,22 @@ class _Member:
             self.first = (start_step, int(state.step))
         step = int(state.step)
         if self.snap_every and step % self.snap_every < self.setup.chunk_steps:
-            self.snaps.append(runner.snapshot_of(state, p))
+            self.snaps.append(records.snapshot_of(state, p))
 
     def result(self, model: Model, state: State, mode: str) -> MemberResult:
         if not self.snaps or self.snaps[-1]["step"] != int(state.step):
-            self.snaps.append(runner.snapshot_of(state, self.setup.params))
+            self.snaps.append(records.snapshot_of(state, self.setup.params))
         if self.records:
             rec = jax.tree_util.tree_map(lambda *a: np.concatenate(a), *self.records)
-            curve = runner.record_to_curve(model, rec)
+            curve = records.record_to_curve(model, rec)
         else:
-            curve = runner.record_to_curve(model, _empty_record(model))
+            curve = records.record_to_curve(model, _empty_record(model))
         return MemberResult(self.index, model, self.setup.params, state, curve, self.snaps,
                             self.first, self.stats, self.error, self.wall, mode)
 
 
 def _empty_record(model: Model):
-    from rocksph_jax.integrate import Record
+    from rocksph_jax.sph.integrate import Record
 
     z = np.zeros(0)
     return Record(*([z] * (len(dataclasses.fields(Record)) - 1)), np.zeros(0, bool))
@@ -277,9 +232,9 @@ def _run_one(m: _Member, on_progress) -> MemberResult:
         last.update(model=model, state=st, start=int(st.step))
 
     try:
-        runner.run_chunked(s.model, s.params, state, s.n_steps, chunk_steps=s.chunk_steps,
+        chunks.run_chunked(s.model, s.params, state, s.n_steps, chunk_steps=s.chunk_steps,
                            progress=False, on_chunk=on_chunk)
-    except runner.SimulationError as err:
+    except chunks.SimulationError as err:
         m.error = str(err)
         if on_progress is not None:
             on_progress(s.n_steps - last["start"])
@@ -288,10 +243,6 @@ def _run_one(m: _Member, on_progress) -> MemberResult:
 
 
 # ---- the vmapped path -----------------------------------------------------------------------
-
-_vmapped = jax.jit(jax.vmap(simulate, in_axes=(None, 0, 0, None)), static_argnums=(0, 3))
-_vrebuild = jax.jit(jax.vmap(rebuild_neighbours, in_axes=(None, None, 0)), static_argnums=0)
-
 
 def _take(tree, i: int):
     return jax.tree_util.tree_map(lambda a: a[i], tree)
@@ -304,27 +255,6 @@ def _shard(tree, n_dev: int):
     mesh = jax.sharding.Mesh(np.array(jax.devices()), ("batch",))
     sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
     return jax.device_put(tree, sharding)
-
-
-def _grow(model: Model, state: State, alive: np.ndarray) -> Model:
-    nb = state.nbrs
-    count = int(np.max(np.asarray(nb.max_count)[alive]))
-    cell = int(np.max(np.asarray(nb.max_cell_count)[alive]))
-    k = max(model.neighbour_capacity, int(math.ceil(count * 1.25 / 4)) * 4)
-    c = max(model.cell_capacity, cell + 4)
-    return model.replace(neighbour_capacity=k, cell_capacity=c)
-
-
-def _with_capacity(model: Model, state: State) -> State:
-    nbrs = _vrebuild(model, state.X0, state.u)
-    nbrs = dataclasses.replace(nbrs, n_builds=state.nbrs.n_builds + 1)
-    return state.replace(nbrs=nbrs)
-
-
-def _keep_alive(keep, new: State, old: State) -> State:
-    """Per member: the new state where `keep`, else the old one."""
-    return jax.tree_util.tree_map(
-        lambda a, b: jnp.where(keep.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old)
 
 
 def _run_vmap(members: list[_Member], on_progress) -> list[MemberResult]:
@@ -340,30 +270,23 @@ def _run_vmap(members: list[_Member], on_progress) -> list[MemberResult]:
     alive = np.ones(b_pad, bool)
     alive[b:] = False  # padding members are never reported
     t0 = time.perf_counter()
-    done = 0
-    while done < n_steps and alive[:b].any():
-        n = min(chunk, n_steps - done)
-        new_state, rec = _vmapped(model, params, state, n)
-        if np.any(np.asarray(new_state.nbrs.overflow)[alive]):
-            model = _grow(model, new_state, alive)
-            state = _with_capacity(model, state)
-            continue
-        rec = jax.tree_util.tree_map(np.asarray, rec)
-        finite = np.all(rec.finite, axis=1)
-        for i in np.nonzero(alive[:b] & ~finite[:b])[0]:
-            k = int(np.argmin(rec.finite[i]))
-            members[i].error = (
-                f"non-finite state by step {done + (k + 1) * model.record_every} (t = "
-                f"{float(rec.time_s[i, k]):.6e} s); last good state is step {done}"
-            )
-            alive[i] = False
-        # members that stopped keep their last good state (so they stay finite and quiet)
-        state = _keep_alive(jnp.asarray(alive), new_state, state)
-        for i in np.nonzero(alive[:b])[0]:
-            members[i].after_chunk(model, _take(state, i), _take(rec, i), done)
-        done += n
+    stopped: dict[int, int] = {}  # member -> step of its last good state
+
+    def on_stop(i: int, err: chunks.SimulationError) -> None:
+        members[i].error = str(err)
+        stopped[i] = int(err.last_good_step)
+
+    def on_chunk(model, st, rec, start):
+        n = len(rec.time_s[0]) * model.record_every
+        for i in range(b):
+            if i not in stopped:
+                members[i].after_chunk(model, _take(st, i), _take(rec, i), start)
         if on_progress is not None:
             on_progress(n * b)
+
+    model, state, done, _ = chunks.chunk_loop(
+        model, params, state, n_steps, chunk_steps=chunk, stepper=chunks.batch_stepper(b_pad),
+        alive=alive, on_chunk=on_chunk, on_stop=on_stop)
     wall = (time.perf_counter() - t0) / b
     results = []
     for i, m in enumerate(members):

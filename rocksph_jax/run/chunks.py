@@ -31,13 +31,16 @@ import math
 import sys
 import time
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rocksph_jax.integrate import Record, rebuild_neighbours, simulate
-from rocksph_jax.state import Model, Params, State
+from rocksph_jax.run.records import snapshot_of
+from rocksph_jax.sph.contact import ghost_band_capacity
+from rocksph_jax.sph.integrate import Record, rebuild_neighbours, simulate
+from rocksph_jax.sph.state import Model, Params, State
 
 __all__ = [
     "SimulationError",
@@ -47,8 +50,10 @@ __all__ = [
     "MAX_CAPACITY_FACTOR",
     "RunOutput",
     "run_chunked",
-    "record_to_curve",
-    "snapshot_of",
+    "Stepper",
+    "SINGLE",
+    "batch_stepper",
+    "chunk_loop",
     "grow_capacity",
     "Progress",
 ]
@@ -86,39 +91,8 @@ class RunOutput:
 
 
 _jit_simulate = jax.jit(simulate, static_argnums=(0, 3))
-
-
-def record_to_curve(model: Model, rec: Record) -> dict[str, np.ndarray]:
-    """Records (SI, tension +) -> the I/O curve (compression positive, MPa, fractions)."""
-    r = jax.tree_util.tree_map(np.asarray, rec)
-    f64 = lambda a: np.asarray(a, np.float64)  # noqa: E731
-    return {
-        "axial_strain": f64(r.top_disp_m) / model.height_m,
-        "axial_stress_MPa": f64(r.top_force_n_m) / model.width_m / 1e6,
-        "lateral_strain": -f64(r.lateral_strain),
-        "time_s": f64(r.time_s),
-        "top_force_N_per_m": f64(r.top_force_n_m),
-        "bottom_force_N_per_m": f64(r.bottom_force_n_m),
-        "kinetic_energy": f64(r.kinetic_energy_j_m),
-        "external_work": f64(r.external_work_j_m),
-    }
-
-
-def snapshot_of(state: State, params: Params) -> dict:
-    """Per-particle fields for the run file and figures (numpy, SI)."""
-    from rocksph_jax.materials.mixed import weaken
-
-    d = np.asarray(state.damage)
-    return {
-        "step": int(state.step),
-        "time_s": float(state.step) * float(params.dt_s),
-        "positions": np.asarray(state.positions, np.float64),
-        "displacement": np.asarray(state.u, np.float64),
-        "stress": np.asarray(weaken(state.sigma, state.damage), np.float64),
-        "damage": d.astype(np.float64),
-        "plastic_strain": np.asarray(state.eps_p, np.float64),
-        "fail_mode": np.asarray(state.fail_mode, np.int32),
-    }
+_vmapped = jax.jit(jax.vmap(simulate, in_axes=(None, 0, 0, None)), static_argnums=(0, 3))
+_vrebuild = jax.jit(jax.vmap(rebuild_neighbours, in_axes=(None, 0, 0)), static_argnums=0)
 
 
 def grow_capacity(model: Model, state: State) -> Model:
@@ -126,18 +100,30 @@ def grow_capacity(model: Model, state: State) -> Model:
     cell grid that covers every particle (particles beyond the grid are clamped into its
     border cells, where they crowd)."""
     nb = state.nbrs
-    k = max(model.neighbour_capacity, int(math.ceil(int(nb.max_count) * 1.25 / 4)) * 4)
-    c = max(model.cell_capacity, int(nb.max_cell_count) + 4)
+    return _grown(model, int(nb.max_count), int(nb.max_cell_count),
+                  _outside_distance(model, state),
+                  _ghost_overflow(model, nb.overflow, nb.max_count, nb.max_cell_count))
+
+
+def _ghost_overflow(model: Model, overflow, max_count, max_cell_count) -> bool:
+    """True where a build overflowed with the neighbour and cell capacities sufficient: the
+    ghost-platen band is what overflowed (any member of a batch)."""
+    over = np.atleast_1d(np.asarray(overflow, bool))
+    fits = ((np.atleast_1d(np.asarray(max_count)) <= model.neighbour_capacity)
+            & (np.atleast_1d(np.asarray(max_cell_count)) <= model.cell_capacity))
+    return bool(np.any(over & fits))
+
+
+def _grown(model: Model, max_count: int, max_cell_count: int, outside_m: float,
+           ghost_overflow: bool) -> Model:
+    k = max(model.neighbour_capacity, int(math.ceil(max_count * 1.25 / 4)) * 4)
+    c = max(model.cell_capacity, max_cell_count + 4)
     margin = model.grid_margin_m
-    outside = _outside_distance(model, state)
-    if np.isfinite(outside) and outside > max(margin, 2 * model.cutoff_m):
-        margin = min(1.25 * outside + model.cutoff_m,
+    if np.isfinite(outside_m) and outside_m > max(margin, 2 * model.cutoff_m):
+        margin = min(1.25 * outside_m + model.cutoff_m,
                      DOMAIN_MARGIN * max(model.width_m, model.height_m) + model.cutoff_m)
     ghost = model.ghost_capacity
-    if (bool(nb.overflow) and int(nb.max_count) <= model.neighbour_capacity
-            and int(nb.max_cell_count) <= model.cell_capacity):  # the ghost-platen band overflowed
-        from rocksph_jax.contact import ghost_band_capacity
-
+    if ghost_overflow:
         ghost = 2 * (ghost or ghost_band_capacity(model))
     return model.replace(neighbour_capacity=k, cell_capacity=c, grid_margin_m=float(margin),
                          ghost_capacity=ghost)
@@ -168,6 +154,12 @@ def _outside(model: Model, p: np.ndarray) -> np.ndarray:
 
 def _with_capacity(model: Model, state: State) -> State:
     nbrs = rebuild_neighbours(model, state.X0, state.u)
+    nbrs = dataclasses.replace(nbrs, n_builds=state.nbrs.n_builds + 1)
+    return state.replace(nbrs=nbrs)
+
+
+def _vwith_capacity(model: Model, state: State) -> State:
+    nbrs = _vrebuild(model, state.X0, state.u)
     nbrs = dataclasses.replace(nbrs, n_builds=state.nbrs.n_builds + 1)
     return state.replace(nbrs=nbrs)
 
@@ -254,6 +246,138 @@ def _guard_failure(model: Model, params: Params, state: State, new_state: State,
     return None
 
 
+@dataclasses.dataclass(frozen=True)
+class Stepper:
+    """How the chunk loop advances and inspects the state: one run, or a vmapped batch whose
+    leaves carry a leading member axis of length `size`."""
+
+    advance: Callable[[Model, Params, State, int], tuple[State, Record]]
+    rebuild: Callable[[Model, State], State]  # fresh neighbour list at the model's capacities
+    take: Callable[[Any, int], Any]  # member i of a state / record / params tree
+    keep: Callable[[np.ndarray, State, State], State]  # new where alive, else old
+    size: int
+
+
+def _take(tree, i: int):
+    return jax.tree_util.tree_map(lambda a: a[i], tree)
+
+
+def _keep_alive(alive: np.ndarray, new: State, old: State) -> State:
+    keep = jnp.asarray(alive)
+    return jax.tree_util.tree_map(
+        lambda a, b: jnp.where(keep.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old)
+
+
+SINGLE = Stepper(_jit_simulate, _with_capacity, lambda tree, i: tree,
+                 lambda alive, new, old: new, 1)
+
+
+def batch_stepper(size: int) -> Stepper:
+    """The stepper of a vmapped batch of `size` members (stacked Params and State)."""
+    return Stepper(_vmapped, _vwith_capacity, _take, _keep_alive, size)
+
+
+def chunk_loop(
+    model: Model,
+    params: Params,
+    state: State,
+    n_steps: int,
+    *,
+    chunk_steps: int,
+    stepper: Stepper = SINGLE,
+    alive: np.ndarray | None = None,
+    on_chunk: Callable[[Model, State, Record, int], None] | None = None,
+    on_stop: Callable[[int, SimulationError], None] | None = None,
+) -> tuple[Model, State, int, int]:
+    """THE chunk loop of every run, single or batched: advance `n_steps` in chunks of
+    `chunk_steps` (both multiples of model.record_every).
+
+    After each chunk: a neighbour, cell or ghost-band overflow of any live member grows the
+    capacities (and the grid margin) for all and reruns the chunk, at most
+    `MAX_RETRIES_PER_CHUNK` times and never beyond `capacity_limits`; then every live member's
+    guards (non-finite, speed, domain) are checked. A member that trips a guard or cannot grow
+    is handed to `on_stop(i, error)` (a single run raises there) and keeps its last good state;
+    the others go on. `on_chunk(model, state, rec, start_step)` sees each good chunk (`rec`
+    numpy). Returns (model, state, steps done, chunk reruns).
+    """
+    rec_every = model.record_every
+    if chunk_steps % rec_every or n_steps % rec_every:
+        raise ValueError(
+            f"n_steps ({n_steps}) and numerics.chunk_steps ({chunk_steps}) must be multiples "
+            f"of numerics.record_every ({rec_every})"
+        )
+    alive = np.ones(stepper.size, bool) if alive is None else np.array(alive, bool)
+    k_limit, c_limit = capacity_limits(model)
+    take = stepper.take
+
+    def stop(i: int, kind, message, step, t, particle, model, good: State) -> None:
+        alive[i] = False
+        err = SimulationError(message, kind=kind, step=step, time_s=t, particle=particle,
+                              last_good_step=int(good.step), state=good, model=model)
+        if on_stop is None:
+            raise err
+        on_stop(int(i), err)
+
+    def grow(model: Model, state: State, reported: State, tries: int) -> Model:
+        """Enlarged model for the live members whose build in `reported` overflowed."""
+        nb = reported.nbrs
+        over = np.atleast_1d(np.asarray(nb.overflow, bool)) & alive
+        counts = np.atleast_1d(np.asarray(nb.max_count))
+        cells = np.atleast_1d(np.asarray(nb.max_cell_count))
+        for i in np.nonzero(over)[0]:
+            need_k, need_c = int(counts[i]), int(cells[i])
+            if need_k > k_limit or need_c > c_limit or tries >= MAX_RETRIES_PER_CHUNK:
+                good = take(state, i)
+                step = int(good.step)
+                t = step * float(take(params, i).dt_s)
+                stop(i, "capacity",
+                     f"neighbour overflow not recoverable at step {step} (t = {t:.6e} s):"
+                     f" neighbour capacity needed {need_k} (limit {k_limit}, in use "
+                     f"{model.neighbour_capacity}), cell capacity needed {need_c} (limit "
+                     f"{c_limit}, in use {model.cell_capacity}), ghost capacity in use "
+                     f"{model.ghost_capacity} after {tries} retries; particles are crowding "
+                     f"(a collapse or blow-up); set numerics.neighbour_capacity = "
+                     f"{4 * math.ceil(need_k / 4)} to force it; last good state is step {step}",
+                     step, t, -1, model, good)
+        over &= alive
+        if not over.any():
+            return model
+        outside = max(_outside_distance(model, take(reported, i)) for i in np.nonzero(alive)[0])
+        new = _grown(model, int(counts[over].max()), int(cells[over].max()), outside,
+                     _ghost_overflow(model, over, counts, cells))
+        return new.replace(
+            neighbour_capacity=min(new.neighbour_capacity, max(k_limit, int(counts[over].max()))),
+            cell_capacity=min(new.cell_capacity, max(c_limit, int(cells[over].max()))))
+
+    def overflowing(s: State) -> bool:
+        return bool(np.any(np.atleast_1d(np.asarray(s.nbrs.overflow, bool)) & alive))
+
+    done = retries = tries = 0
+    while overflowing(state):
+        model = grow(model, state, state, tries)
+        state, tries = stepper.rebuild(model, state), tries + 1
+    while done < n_steps and alive.any():
+        n = min(chunk_steps, n_steps - done)
+        new_state, rec = stepper.advance(model, params, state, n)
+        if overflowing(new_state):
+            model = grow(model, state, new_state, tries)
+            state = stepper.rebuild(model, state)
+            retries, tries = retries + 1, tries + 1
+            continue
+        tries = 0
+        rec = jax.tree_util.tree_map(np.asarray, rec)
+        for i in np.nonzero(alive)[0]:
+            bad = _guard_failure(model, take(params, i), take(state, i), take(new_state, i),
+                                 take(rec, i))
+            if bad is not None:
+                stop(i, *bad, model, take(state, i))
+        state = stepper.keep(alive, new_state, state)
+        if on_chunk is not None:
+            on_chunk(model, state, rec, done)
+        done += n
+    return model, state, done, retries
+
+
 def run_chunked(
     model: Model,
     params: Params,
@@ -267,75 +391,38 @@ def run_chunked(
     on_chunk: Callable[[Model, State, Record], None] | None = None,
     on_failure: Callable[[Model, State, Record], None] | None = None,
 ) -> RunOutput:
-    """Run `n_steps` in chunks of `chunk_steps` (both multiples of model.record_every).
+    """Run `n_steps` of one run in chunks of `chunk_steps` (both multiples of
+    model.record_every) through `chunk_loop`.
 
     Raises `SimulationError` (after calling `on_failure(model, last_good_state, good_records)`)
     when a guard trips (see the module docstring).
     """
-    rec_every = model.record_every
-    if chunk_steps % rec_every or n_steps % rec_every:
-        raise ValueError(
-            f"n_steps ({n_steps}) and numerics.chunk_steps ({chunk_steps}) must be multiples "
-            f"of numerics.record_every ({rec_every})"
-        )
-    k_limit, c_limit = capacity_limits(model)
     bar = Progress(n_steps, label, progress)
     t0 = time.perf_counter()
-    records, snapshots, retries, done = [], [], 0, 0
-    next_snap = snapshot_every
+    records, snapshots = [], []
+    next_snap = [snapshot_every]
 
-    def fail(kind, message, step, t, particle, model, state):
+    def chunk(model, st, rec, start):
+        records.append(rec)
+        if on_chunk is not None:
+            on_chunk(model, st, rec)
+        done = start + len(rec.time_s) * model.record_every
+        if next_snap[0] is not None and done >= next_snap[0]:
+            snapshots.append(snapshot_of(st, params))
+            next_snap[0] += snapshot_every
+        bar.update(done)
+
+    def failed(_i, err: SimulationError):
         good = _concat(records)
         if on_failure is not None:
-            on_failure(model, state, good)
-        raise SimulationError(message, kind=kind, step=step, time_s=t, particle=particle,
-                              last_good_step=int(state.step), records=good, state=state,
-                              model=model)
-
-    def grow(model, state, reported, tries):
-        """Enlarged model for the overflow `reported` (a state whose build overflowed)."""
-        nb = reported.nbrs
-        need_k, need_c = int(nb.max_count), int(nb.max_cell_count)
-        if need_k > k_limit or need_c > c_limit or tries >= MAX_RETRIES_PER_CHUNK:
-            t = float(state.step) * float(params.dt_s)
-            fail("capacity",
-                 f"neighbour overflow not recoverable at step {int(state.step)} (t = {t:.6e} s):"
-                 f" neighbour capacity needed {need_k} (limit {k_limit}, in use "
-                 f"{model.neighbour_capacity}), cell capacity needed {need_c} (limit {c_limit}, "
-                 f"in use {model.cell_capacity}) after {tries} retries; particles are crowding "
-                 f"(a collapse or blow-up); set numerics.neighbour_capacity = "
-                 f"{4 * math.ceil(need_k / 4)} to force it; last good state is step "
-                 f"{int(state.step)}", int(state.step), t, -1, model, state)
-        new = grow_capacity(model, reported)
-        return new.replace(neighbour_capacity=min(new.neighbour_capacity, max(k_limit, need_k)),
-                           cell_capacity=min(new.cell_capacity, max(c_limit, need_c)))
+            on_failure(err.model, err.state, good)
+        err.records = good
+        raise err
 
     try:
-        tries = 0
-        while bool(state.nbrs.overflow):
-            model = grow(model, state, state, tries)
-            state, tries = _with_capacity(model, state), tries + 1
-        while done < n_steps:
-            n = min(chunk_steps, n_steps - done)
-            new_state, rec = _jit_simulate(model, params, state, n)
-            if bool(new_state.nbrs.overflow):
-                model = grow(model, state, new_state, tries)
-                state = _with_capacity(model, state)
-                retries, tries = retries + 1, tries + 1
-                continue
-            tries = 0
-            rec = jax.tree_util.tree_map(np.asarray, rec)
-            bad = _guard_failure(model, params, state, new_state, rec)
-            if bad is not None:
-                fail(*bad, model, state)
-            state, done = new_state, done + n
-            records.append(rec)
-            if on_chunk is not None:
-                on_chunk(model, state, rec)
-            if next_snap is not None and done >= next_snap:
-                snapshots.append(snapshot_of(state, params))
-                next_snap += snapshot_every
-            bar.update(done)
+        model, state, _, retries = chunk_loop(model, params, state, n_steps,
+                                              chunk_steps=chunk_steps, on_chunk=chunk,
+                                              on_stop=failed)
     finally:
         bar.close()
     return RunOutput(model, state, _concat(records), snapshots, time.perf_counter() - t0, retries)
@@ -345,28 +432,3 @@ def _concat(records: list[Record]) -> Record | None:
     if not records:
         return None
     return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *records)
-
-
-def restart_arrays(state: State) -> dict[str, np.ndarray]:
-    """Flatten a state to named numpy arrays (for the run file's /restart group)."""
-    leaves, _ = jax.tree_util.tree_flatten_with_path(state)
-    out = {}
-    for path, leaf in leaves:
-        name = "_".join(str(getattr(p, "name", getattr(p, "key", p))) for p in path)
-        out[name] = np.asarray(leaf)
-    return out
-
-
-def state_from_arrays(template: State, arrays: dict[str, np.ndarray]) -> State:
-    """Inverse of `restart_arrays` given a template state of the same model (bit-exact)."""
-    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
-    new = []
-    for path, leaf in leaves:
-        name = "_".join(str(getattr(p, "name", getattr(p, "key", p))) for p in path)
-        if name not in arrays:
-            raise ValueError(f"restart data lacks '{name}'")
-        a = arrays[name]
-        if a.shape != leaf.shape:
-            raise ValueError(f"restart '{name}' has shape {a.shape}, expected {leaf.shape}")
-        new.append(jnp.asarray(a, dtype=leaf.dtype))
-    return jax.tree_util.tree_unflatten(treedef, new)

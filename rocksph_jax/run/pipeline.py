@@ -25,13 +25,14 @@ import threading
 import time
 from pathlib import Path
 
-import jax
 import numpy as np
 
-from rocksph_jax import __version__, config, io, plotting, runner
-from rocksph_jax.analysis import curve_summary
-from rocksph_jax.integrate import initial_state
-from rocksph_jax.state import Params, State
+from rocksph_jax import io
+from rocksph_jax.case import config
+from rocksph_jax.report import figures as plotting
+from rocksph_jax.report.metrics import curve_summary
+from rocksph_jax.run import chunks, records
+from rocksph_jax.sph.integrate import initial_state
 
 __all__ = [
     "RunSummary",
@@ -39,7 +40,6 @@ __all__ = [
     "resume_run",
     "run_file_case",
     "save_interval",
-    "params_dict",
     "Interrupted",
     "SAVE_EVERY_S",
     "SAVE_EVERY_ENV",
@@ -65,28 +65,6 @@ class RunSummary:
     n_steps: int  # steps run by this call
     files: list[Path]
     n_steps_before: int = 0  # steps already done (a resumed run)
-
-
-def params_dict(params: Params) -> dict[str, float]:
-    return {f.name: float(getattr(params, f.name)) for f in dataclasses.fields(Params)}
-
-
-def _meta(setup: config.Setup) -> dict:
-    return {
-        "version": __version__,
-        "jax_version": jax.__version__,
-        "dtype": setup.model.dtype,
-        "case": setup.case,
-        "params": params_dict(setup.params),
-    }
-
-
-def _restart(model, state: State) -> dict[str, np.ndarray]:
-    out = runner.restart_arrays(state)
-    out["model_neighbour_capacity"] = np.asarray(model.neighbour_capacity)
-    out["model_cell_capacity"] = np.asarray(model.cell_capacity)
-    out["model_grid_margin_m"] = np.asarray(model.grid_margin_m, np.float64)
-    return out
 
 
 def _interrupt_handler(pending: dict):
@@ -138,47 +116,42 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
     out_dir.mkdir(parents=True, exist_ok=True)
     run_file = out_dir / "run.h5"
     csv_file = out_dir / "stress_strain.csv"
-    meta = _meta(setup)
+    meta = records.run_meta(setup)
     every = setup.model.record_every
     snap_every = None if snaps <= 0 else max(every, (setup.n_steps // snaps) // every * every)
     # `done` = (records, model, state, snapshots) of the last completed chunk, replaced by ONE
     # assignment, so a signal between two statements never pairs a curve with another state.
     collected = {"done": ((), setup.model, state, tuple(prior_snaps)), "saved": time.time()}
 
-    def curve_so_far(model, records):
+    def curve_so_far(model, recs):
         parts = [prior_curve] if prior_curve is not None else []
-        parts += [runner.record_to_curve(model, r) for r in records]
-        if not parts:
-            return {k: np.zeros(0) for k in io.CURVE_COLUMNS}
-        return {k: np.concatenate([p[k] for p in parts]) for k in io.CURVE_COLUMNS}
+        return records.concat_curves(parts + [records.record_to_curve(model, r) for r in recs])
 
-    def save(records, model, st, snapshots, csv=False):
-        curve = curve_so_far(model, records)
-        io.write_run(run_file, meta, curve, list(snapshots), _restart(model, st))
-        if csv:
-            io.write_curve_csv(csv_file, curve, meta)
+    def save(recs, model, st, snapshots, csv=False):
+        records.write_run_files(out_dir, meta, curve_so_far(model, recs), snapshots, model, st,
+                                csv=csv)
         collected["saved"] = time.time()
 
     def on_chunk(model, st, rec):
-        records, _, _, snapshots = collected["done"]
+        recs, _, _, snapshots = collected["done"]
         if snap_every and int(st.step) % snap_every < setup.chunk_steps:
-            snapshots = (*snapshots, runner.snapshot_of(st, setup.params))
-        collected["done"] = ((*records, rec), model, st, snapshots)
+            snapshots = (*snapshots, records.snapshot_of(st, setup.params))
+        collected["done"] = ((*recs, rec), model, st, snapshots)
         if pending["signal"] is not None:
             raise Interrupted(f"signal {pending['signal']}")
         if time.time() - collected["saved"] >= save_every:
             save(*collected["done"])
 
     def on_failure(model, st, _good):
-        records, _, _, snapshots = collected["done"]
-        save(records, model, st, (*snapshots, runner.snapshot_of(st, setup.params)), csv=True)
+        recs, _, _, snapshots = collected["done"]
+        save(recs, model, st, (*snapshots, records.snapshot_of(st, setup.params)), csv=True)
 
     main = threading.current_thread() is threading.main_thread()  # signals: main thread only
     pending: dict = {"signal": None}
     handler = _interrupt_handler(pending)
     old = {s: signal.signal(s, handler) for s in _SIGNALS} if main else {}
     try:
-        out = runner.run_chunked(
+        out = chunks.run_chunked(
             setup.model,
             setup.params,
             state,
@@ -192,9 +165,8 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
         curve = curve_so_far(out.model, collected["done"][0])
         snapshots = list(collected["done"][3])
         if not snapshots or snapshots[-1]["step"] != int(out.state.step):
-            snapshots.append(runner.snapshot_of(out.state, setup.params))
-        io.write_run(run_file, meta, curve, snapshots, _restart(out.model, out.state))
-        io.write_curve_csv(csv_file, curve, meta)
+            snapshots.append(records.snapshot_of(out.state, setup.params))
+        records.write_run_files(out_dir, meta, curve, snapshots, out.model, out.state)
     except (Interrupted, KeyboardInterrupt) as err:
         for s in old:
             signal.signal(s, _defer_signal)
@@ -220,11 +192,6 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
         files,
         steps_before,
     )
-
-
-def _write_case(out_dir: Path, case) -> None:
-    with io.atomic_path(out_dir / "case.toml") as tmp:
-        tmp.write_text(config.case_to_toml(case), encoding="utf-8")
 
 
 def _damage_onset_strain(snapshots, curve) -> float | None:
@@ -253,7 +220,7 @@ def run_case(
     save_interval(save_every_s)  # refuse a bad interval before anything runs
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    _write_case(out_dir, setup.case)
+    records.write_case(out_dir, setup.case)
     state = initial_state(
         setup.model, setup.params, setup.particles.X0, setup.particles.edge_weight
     )
@@ -302,20 +269,16 @@ def resume_run(
     if done >= setup.n_steps:
         raise ValueError(f"{run_file}: the run is complete ({done} of {setup.n_steps} steps); "
                          "allowed: a run file of an unfinished run")
-    model = setup.model.replace(
-        neighbour_capacity=int(restart["model_neighbour_capacity"]),
-        cell_capacity=int(restart["model_cell_capacity"]),
-        grid_margin_m=float(restart.get("model_grid_margin_m", setup.model.grid_margin_m)),
-    )
+    model = records.model_from_restart(setup.model, restart)
     setup = dataclasses.replace(setup, model=model)
     template = initial_state(model, setup.params, setup.particles.X0, setup.particles.edge_weight)
     try:
-        state = runner.state_from_arrays(template, restart)
+        state = records.state_from_arrays(template, restart)
     except ValueError as err:
         raise ValueError(f"{run_file}: {err} (the run file does not match its case)") from None
     out_dir = Path(out_dir) if out_dir is not None else Path(run_file).parent
     out_dir.mkdir(parents=True, exist_ok=True)
-    _write_case(out_dir, setup.case)
+    records.write_case(out_dir, setup.case)
     return _execute(
         setup,
         state,

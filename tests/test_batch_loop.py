@@ -1,0 +1,142 @@
+"""The one chunk loop under a vmapped batch, and the one writer of run files for study points.
+
+* a ghost-band overflow in a vmapped batch grows the ghost capacity and reruns the chunk (it
+  used to rerun forever); the grown run equals a run started at the grown capacity, bit for bit;
+* a batched run whose particles run away stops each member with the speed guard's message,
+  the same message as the one-after-another mode, and keeps its last good state;
+* a study point's folder is written like a single run's (same run.h5 content, every file
+  replaced atomically), and a stopped study point continues with `resume_run` to the curve of an
+  uninterrupted single run, bit for bit.
+Tiny specimens (10 x 20 mm, dx 2 mm: 50 particles), float32, CPU.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import h5py
+import numpy as np
+import pytest
+
+from rocksph_jax import studies
+from rocksph_jax.case import config
+from rocksph_jax.run import batch, chunks, pipeline
+
+SETS = ["flaws=[]", "specimen.width_mm=10", "specimen.height_mm=20", "specimen.dx_mm=2",
+        "loading.final_strain=0.004", "numerics.chunk_steps=100"]
+
+
+@pytest.fixture(scope="module")
+def setups():
+    a = config.build(config.load_case(None, SETS))
+    b = config.build(config.load_case(None, [*SETS, "loading.platen_friction=0.6"]))
+    return a, b
+
+
+def test_vmapped_ghost_band_overflow_grows_and_reruns(setups):
+    small = [dataclasses.replace(s, model=s.model.replace(ghost_capacity=16)) for s in setups]
+    grown = batch.run_batch(small, mode="vmap", snapshots=0)
+    assert [r.error for r in grown] == [None, None]
+    final = grown[0].model
+    assert final.ghost_capacity > 16  # 16 -> 32 -> 64: two reruns of the first chunk
+    n_rec = setups[0].n_steps // setups[0].model.record_every
+    assert len(grown[0].curve["time_s"]) == n_rec
+    ref = batch.run_batch([dataclasses.replace(s, model=final) for s in setups], mode="vmap",
+                          snapshots=0)
+    for g, r in zip(grown, ref, strict=True):
+        for k, v in r.curve.items():
+            np.testing.assert_array_equal(g.curve[k], v, err_msg=k)
+
+
+def test_runaway_particle_in_a_batch_stops_with_the_guards_message(setups, monkeypatch):
+    c_l = float(setups[0].params.p_wave_speed_m_s)
+    monkeypatch.setattr(chunks, "SPEED_LIMIT_OVER_CL", 0.5 / c_l)  # 0.5 m/s: trips mid-run
+    vm = batch.run_batch(list(setups), mode="vmap", snapshots=0)
+    lp = batch.run_batch(list(setups), mode="loop", snapshots=0)
+    for v, lo in zip(vm, lp, strict=True):
+        assert v.error is not None and "particle speed" in v.error
+        assert "exceeds the limit 0.5 m/s" in v.error and "last good state is step" in v.error
+        assert v.error == lo.error  # one guard, one message, in both modes
+        good = int(v.error.split("last good state is step ")[1].split(";")[0].split()[0])
+        assert int(v.state.step) == good and 0 < good < setups[0].n_steps
+        assert len(v.curve["time_s"]) == good // setups[0].model.record_every
+        assert np.all(np.isfinite(np.asarray(v.state.u)))
+
+
+def _h5_tree(path) -> dict:
+    """Every dataset (value) and attribute of a run file, provenance left out."""
+    out = {}
+
+    def visit(name, obj):
+        if name.startswith("provenance"):
+            return
+        if isinstance(obj, h5py.Dataset):
+            out[name] = np.asarray(obj[()])
+        for k, v in obj.attrs.items():
+            out[f"{name}@{k}"] = v
+
+    with h5py.File(path) as f:
+        f.visititems(visit)
+        for k, v in f.attrs.items():
+            out[f"@{k}"] = v
+    return out
+
+
+def _replaced(monkeypatch) -> list[str]:
+    """Names of the files that reach their place through os.replace (an atomic write)."""
+    names: list[str] = []
+    real = os.replace
+
+    def spy(src, dst, *a, **k):
+        names.append(os.path.basename(dst))
+        return real(src, dst, *a, **k)
+
+    monkeypatch.setattr(os, "replace", spy)
+    return names
+
+
+def _point_study(snapshots: int) -> studies.Study:
+    raw = {"study": {"name": "w", "set": SETS, "batch": "loop", "snapshots": snapshots},
+           "sweep": {"material.cohesion_MPa": [15.0]}}
+    return studies.study_from_dict(raw)
+
+
+def test_a_study_point_writes_the_same_run_file_as_a_single_run(tmp_path, monkeypatch):
+    s = _point_study(snapshots=3)
+    point = s.points[0]
+    written = _replaced(monkeypatch)
+    studies.run_study(s, tmp_path / "study", progress=False, finalize=False)
+    from_study = set(written)
+    written.clear()
+    single = tmp_path / "single"
+    pipeline.run_case(config.build(point.case), single, progress=False, snapshots=3,
+                      figures=False)
+    assert {"case.toml", "run.h5", "stress_strain.csv"} <= from_study
+    assert {"case.toml", "run.h5", "stress_strain.csv"} <= set(written)
+    d = tmp_path / "study" / "runs" / point.name
+    assert (d / "case.toml").read_text() == (single / "case.toml").read_text()
+    a, b = _h5_tree(d / "run.h5"), _h5_tree(single / "run.h5")
+    assert sorted(a) == sorted(b)
+    assert "restart/model_grid_margin_m" in a and "restart/model_ghost_capacity" in a
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    strip = lambda p: [ln for ln in p.read_text().splitlines() if not ln.startswith("#")]  # noqa: E731
+    assert strip(d / "stress_strain.csv") == strip(single / "stress_strain.csv")
+
+
+def test_a_stopped_study_point_restarts_to_the_uninterrupted_curve(tmp_path, monkeypatch):
+    s = _point_study(snapshots=2)
+    point = s.points[0]
+    setup = config.build(point.case)
+    c_l = float(setup.params.p_wave_speed_m_s)
+    with monkeypatch.context() as m:
+        m.setattr(chunks, "SPEED_LIMIT_OVER_CL", 0.5 / c_l)
+        res = studies.run_study(s, tmp_path / "study", progress=False, finalize=False)
+    assert res.rows[0]["status"].startswith("stopped: particle speed")
+    run_file = tmp_path / "study" / "runs" / point.name / "run.h5"
+    resumed = pipeline.resume_run(run_file, tmp_path / "resumed", progress=False, figures=False)
+    assert 0 < resumed.n_steps_before < setup.n_steps
+    whole = pipeline.run_case(setup, tmp_path / "whole", progress=False, figures=False)
+    for k, v in whole.curve.items():
+        np.testing.assert_array_equal(resumed.curve[k], v, err_msg=k)
