@@ -38,7 +38,7 @@ def _enable_x64_if_needed(case: dict) -> None:
 
 def _save_every(args) -> float | None:
     """--save-every (or $ROCKSPH_SAVE_EVERY_S), checked before anything is built or run."""
-    from rocksph_jax import pipeline
+    from rocksph_jax.run import pipeline
 
     if args.save_every is not None and not args.save_every >= 0:
         raise ValueError(f"--save-every = {args.save_every!r} is out of range: allowed [0, inf) "
@@ -50,22 +50,22 @@ def _save_every(args) -> float | None:
 def _load_case(args) -> dict:
     """The resolved case of CASE.toml + --set; with --dxf the drawing supplies the specimen
     outline and the flaws (every other key from the case and --set)."""
-    from rocksph_jax import config
+    from rocksph_jax.case import config
 
     case = config.load_case(args.case, args.set or [])
     if getattr(args, "dxf", None):
-        from rocksph_jax import dxf
+        from rocksph_jax.case import dxf
 
         if any(s.split("=", 1)[0].strip().startswith("flaws") for s in args.set or []):
             raise ValueError("--set flaws...: not allowed with --dxf (the drawing's FLAWS layer "
                              "sets the flaws; edit the drawing or write its case with "
-                             "`python -m rocksph_jax.dxf`)")
+                             "`python -m rocksph_jax.case.dxf`)")
         case = config.resolve_case(dxf.case_from_dxf(args.dxf, base=case))
     return case
 
 
 def _cmd_case(args) -> int:
-    from rocksph_jax import config
+    from rocksph_jax.case import config
 
     case = _load_case(args)
     if not args.no_build:
@@ -94,7 +94,8 @@ def _print_summary(res) -> None:
 
 
 def _cmd_run(args) -> int:
-    from rocksph_jax import config, pipeline
+    from rocksph_jax.case import config
+    from rocksph_jax.run import pipeline
 
     if args.snapshots < 0:
         raise ValueError(f"--snapshots = {args.snapshots} is out of range: allowed [0, inf) "
@@ -129,7 +130,8 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_plot(args) -> int:
-    from rocksph_jax import io, plotting
+    from rocksph_jax import io
+    from rocksph_jax.report import figures as plotting
 
     exp = None
     if args.curve:  # the cheap check first
@@ -211,19 +213,22 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--out", help="folder (default: beside the run file)")
     e.set_defaults(func=_cmd_export)
 
-    for name in ("calibration.cli", "rocksph_jax.study"):
-        try:
-            mod = __import__(name, fromlist=["add_parser"])
-        except ImportError:
-            continue
-        mod.add_parser(sub)
+    from rocksph_jax.studies.cli import add_parser as add_study_parser
+
+    try:  # calibration needs optax (a dependency of the package; absent in a bare checkout)
+        from calibration.cli import add_parser as add_calibration_parser
+    except ImportError:
+        add_calibration_parser = None
+    if add_calibration_parser is not None:
+        add_calibration_parser(sub)
+    add_study_parser(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    from rocksph_jax.pipeline import Interrupted
-    from rocksph_jax.runner import SimulationError
+    from rocksph_jax.run.chunks import SimulationError
+    from rocksph_jax.run.pipeline import Interrupted
 
     def one_line(err: BaseException) -> str:
         return " ".join(str(err).split()) or type(err).__name__

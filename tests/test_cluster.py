@@ -8,7 +8,8 @@ import pytest
 
 pytest.importorskip("submitit")
 
-from rocksph_jax import cluster, study  # noqa: E402
+from rocksph_jax import studies as study  # noqa: E402
+from rocksph_jax.studies import cluster  # noqa: E402
 
 TINY = ["specimen.width_mm=10", "specimen.height_mm=20", "specimen.dx_mm=2", "flaws=[]",
         "numerics.chunk_steps=120"]

@@ -9,11 +9,15 @@ import os
 import subprocess
 import sys
 import textwrap
+import tomllib
 
 import numpy as np
 import pytest
 
-from rocksph_jax import batch, cli, config, io, study
+from rocksph_jax import cli, io
+from rocksph_jax import studies as study
+from rocksph_jax.case import config
+from rocksph_jax.run import batch
 
 TINY = ["specimen.width_mm=10", "specimen.height_mm=20", "specimen.dx_mm=2", "flaws=[]",
         "loading.final_strain=0.005", "numerics.chunk_steps=140"]  # 1120 steps = 8 chunks
@@ -140,7 +144,8 @@ def test_sharded_batch_over_two_devices(tmp_path):
     """With two (host-emulated) devices the batch axis is sharded; 3 members pad to 4."""
     code = textwrap.dedent("""
         import jax, numpy as np
-        from rocksph_jax import batch, config
+        from rocksph_jax.run import batch
+        from rocksph_jax.case import config
         assert jax.device_count() == 2
         sets = ["specimen.width_mm=10", "specimen.height_mm=20", "specimen.dx_mm=2", "flaws=[]",
                 "loading.final_strain=0.002", "numerics.chunk_steps=240"]
@@ -196,7 +201,7 @@ def test_study_outputs(small_study):
     # elastic slope does not depend on cohesion (within 3 %)
     assert abs(by[(10.0, 0.0)]["modulus_GPa"] / by[(5.0, 0.0)]["modulus_GPa"] - 1) < 0.03
     # the resolved study reloads to the same points
-    again = study.study_from_dict(__import__("tomllib").loads((out / "study.toml").read_text()))
+    again = study.study_from_dict(tomllib.loads((out / "study.toml").read_text()))
     assert [p.case for p in again.points] == [p.case for p in s.points]
 
 

@@ -15,8 +15,8 @@ them), each job runs `study.run_study(..., only=its points, finalize=False)` int
 `out_dir` (one `runs/<point>/` folder per point, written atomically), and `collect` writes the
 summary and figures once every job is done (`wait=True`), or later with
 `rocksph study STUDY.toml --out DIR --collect`. Finished points are skipped when a job is
-resubmitted. `submit_map` and `submit_multi_start` do the same for any function and for
-calibration fits from several starts.
+resubmitted. `submit_map` does the same for any function
+(`calibration.multistart.submit_multi_start` runs calibration fits from several starts).
 
 Needs the optional extra `cluster` (submitit): `pip install rocksph_jax[cluster]`.
 """
@@ -29,10 +29,9 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from rocksph_jax import study as study_mod
+from rocksph_jax import studies as study_mod
 
-__all__ = ["make_executor", "split_points", "submit_study", "StudySubmission", "submit_map",
-           "submit_multi_start"]
+__all__ = ["make_executor", "split_points", "submit_study", "StudySubmission", "submit_map"]
 
 
 def _submitit():
@@ -72,7 +71,7 @@ def split_points(study: study_mod.Study, jobs: int | None = None,
                  only: Sequence[int] | None = None) -> list[list[int]]:
     """Point indices per job: one job per compile group (jobs=None), or the groups packed into
     `jobs` jobs of about equal work (particles x steps), never splitting a group."""
-    from rocksph_jax import config
+    from rocksph_jax.case import config
 
     groups = study_mod.plan(study, only)
     if jobs is None or jobs >= len(groups):
@@ -168,30 +167,3 @@ def submit_map(fn: Callable, items: Iterable[Any], *, executor: str = "local",
     else:
         js = ex.map_array(fn, items)
     return [j.result() for j in js] if wait else js
-
-
-def _fit_job(problem, z0, fit_kwargs):
-    from calibration.fit import fit
-
-    return fit(problem, z0, **fit_kwargs)
-
-
-def submit_multi_start(problem, starts: Sequence[Any], *, executor: str = "local",
-                       folder: str | Path = "runs/submitit", wait: bool = True,
-                       executor_params: dict | None = None, **fit_kwargs: Any):
-    """`calibration.fit.fit(problem, z0, **fit_kwargs)` from every start as one job each.
-
-    Returns (best FitResult by loss, all FitResults) when waiting, else the jobs. A
-    `state_file` in fit_kwargs gets a `.startN` suffix per job, so each job can resume.
-    """
-    ex = make_executor(executor, folder, **(executor_params or {}))
-    js = []
-    for i, z0 in enumerate(starts):
-        kw = dict(fit_kwargs)
-        if kw.get("state_file") is not None:
-            kw["state_file"] = f"{kw['state_file']}.start{i}"
-        js.append(ex.submit(_fit_job, problem, z0, kw))
-    if not wait:
-        return js
-    results = [j.result() for j in js]
-    return min(results, key=lambda r: r.loss), results
