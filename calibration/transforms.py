@@ -25,9 +25,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rocksph_jax.state import Params
+from rocksph_jax.case import schema
+from rocksph_jax.sph.state import Params
 
-__all__ = ["ParamSpec", "PARAMETERS", "spec", "specs", "to_latent", "from_latent",
+__all__ = ["ParamSpec", "PARAMETERS", "FIT_KEYS", "spec", "specs", "to_latent", "from_latent",
            "from_latent_np", "SpecArrays", "spec_arrays", "apply", "user_to_si", "si_to_user",
            "latent_slope", "params_value", "parse_assignments"]
 
@@ -68,19 +69,23 @@ class ParamSpec:
                                    hi=self.hi if hi is None else float(hi))
 
 
-_DEG = math.pi / 180.0
-# Bounds are the case file's allowed ranges (rocksph_jax.defaults), open ends kept open by the
-# sigmoid; residual cohesion <= cohesion is not enforced here (the fit reports it).
-PARAMETERS: dict[str, ParamSpec] = {p.name: p for p in (
-    ParamSpec("cohesion_MPa", "cohesion_pa", "material", "MPa", 1e6, 0.0, 1000.0),
-    ParamSpec("residual_cohesion_MPa", "residual_cohesion_pa", "material", "MPa", 1e6, 0.0,
-              1000.0),
-    ParamSpec("friction_angle_deg", "friction_angle_rad", "material", "deg", _DEG, 0.0, 90.0),
-    ParamSpec("softening_threshold", "softening_threshold", "material", "1", 1.0, 0.0, 1.0),
-    ParamSpec("weibull_log10_k", "weibull_log10_k", "material", "log10(m^-3)", 1.0, 0.0, 100.0),
-    ParamSpec("weibull_m", "weibull_m", "material", "1", 1.0, 0.0, 100.0),
-    ParamSpec("platen_friction", "platen_friction", "loading", "1", 1.0, 0.0, 2.0),
-)}
+# The case keys a fit may vary. Field, unit, factor user -> SI and bounds are the case key's own
+# (rocksph_jax.case.schema), open ends kept open by the sigmoid; residual cohesion <= cohesion is
+# not enforced here (the fit reports it).
+FIT_KEYS: tuple[str, ...] = (
+    "material.cohesion_MPa", "material.residual_cohesion_MPa", "material.friction_angle_deg",
+    "material.softening_threshold", "material.weibull_log10_k", "material.weibull_m",
+    "loading.platen_friction",
+)
+
+
+def _from_schema(path: str) -> ParamSpec:
+    section, _, name = path.partition(".")
+    k = schema.key(path)
+    return ParamSpec(name, k.param, section, k.unit, k.si, float(k.lo), float(k.hi))
+
+
+PARAMETERS: dict[str, ParamSpec] = {p.name: p for p in map(_from_schema, FIT_KEYS)}
 
 
 def spec(name: str) -> ParamSpec:

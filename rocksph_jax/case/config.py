@@ -31,10 +31,11 @@ from typing import Any
 import jax
 import tomli_w
 
-from rocksph_jax.defaults import DEFAULTS, SECTIONS, Key
-from rocksph_jax.loading import time_to_displacement
-from rocksph_jax.scenes import Flaw, Particles, Specimen, make_particles
-from rocksph_jax.state import Model, Params
+from rocksph_jax.case.scenes import Flaw, Particles, Specimen, make_particles
+from rocksph_jax.case.schema import DEFAULTS, SECTIONS, Key, model_keys, param_keys
+from rocksph_jax.sph.loading import time_to_displacement
+from rocksph_jax.sph.materials.elastic import poisson_ratio
+from rocksph_jax.sph.state import Model, Params
 
 __all__ = [
     "DEFAULT_CASE_PATH",
@@ -50,7 +51,7 @@ __all__ = [
     "MAX_PLATEN_STEP_OVER_DX",
 ]
 
-DEFAULT_CASE_PATH = Path(__file__).parent / "cases" / "default.toml"
+DEFAULT_CASE_PATH = Path(__file__).parents[1] / "cases" / "default.toml"
 _MM, _MPA, _GPA = 1e-3, 1e6, 1e9
 MAX_PARTICLES = 5_000_000  # lattice particles a case may ask for (a unit slip in dx_mm)
 MAX_PLATEN_STEP_OVER_DX = 0.1  # platen travel per time step, in dx (a CFL bound on the load)
@@ -232,7 +233,7 @@ def _cross_checks(case: Mapping[str, Any]) -> None:
         raise ValueError(f"material.residual_cohesion_MPa = {m['residual_cohesion_MPa']!r} is out "
                          f"of range: allowed [0, cohesion_MPa = {m['cohesion_MPa']!r}]")
     K, G = m["bulk_modulus_GPa"], m["shear_modulus_GPa"]
-    nu = (3 * K - 2 * G) / (2 * (3 * K + G))
+    nu = poisson_ratio(K, G)
     if not -1.0 < nu < 0.5:  # implied by K, G > 0; kept as a guard if those ranges change
         raise ValueError(f"material.bulk_modulus_GPa = {K!r} with material.shear_modulus_GPa = "
                          f"{G!r} gives Poisson ratio {nu:.4g}: allowed (-1, 0.5)")
@@ -343,15 +344,13 @@ def build(case: Mapping[str, Any]) -> Setup:
     ramp time = ramp_transit_times * height / c_l.
     """
     case = resolve_case(case)
-    mat, load = case["material"], case["loading"]
+    load = case["loading"]
     mod, num = case["model"], case["numerics"]
     if num["dtype"] == "float64" and not jax.config.jax_enable_x64:
         raise ValueError("numerics.dtype = 'float64' needs 64-bit JAX: set JAX_ENABLE_X64=1 or "
                          "jax.config.update('jax_enable_x64', True) before building; allowed "
                          "without it: 'float32'")
     specimen = specimen_from_case(case)
-    rho = mat["density_kg_m3"]
-    K, G = mat["bulk_modulus_GPa"] * _GPA, mat["shear_modulus_GPa"] * _GPA
     speed = load["platen_speed_m_s"]
     dx = specimen.dx_m
     dt, c_l = time_step(case)
@@ -365,42 +364,17 @@ def build(case: Mapping[str, Any]) -> Setup:
         width_m=specimen.width_m,
         height_m=specimen.height_m,
         dx_m=dx,
-        h_over_dx=num["h_over_dx"],
-        plasticity=mod["plasticity"],
-        damage=mod["damage"],
-        friction=mod["friction"],
-        artificial_stress=mod["artificial_stress"],
-        xsph=mod["xsph"],
-        tension=mod["tension"],
-        platen_boundary=mod["platen_boundary"],
+        **{field: case[sec][key] for field, (sec, key, _) in model_keys().items()},
         sharpness=None if mod["sharpness"] == 0 else mod["sharpness"],
-        dtype=num["dtype"],
         neighbour_capacity=max(capacity, 4),
-        record_every=num["record_every"],
     )
     if capacity == 0:
         model = model.replace(neighbour_capacity=auto_neighbour_capacity(model))
     params = Params.create(
         dtype=model.jnp_dtype,
-        density_kg_m3=rho,
-        bulk_modulus_pa=K,
-        shear_modulus_pa=G,
-        cohesion_pa=mat["cohesion_MPa"] * _MPA,
-        residual_cohesion_pa=mat["residual_cohesion_MPa"] * _MPA,
-        friction_angle_rad=math.radians(mat["friction_angle_deg"]),
-        dilatancy_angle_rad=math.radians(mat["dilatancy_angle_deg"]),
-        softening_threshold=mat["softening_threshold"],
-        weibull_log10_k=mat["weibull_log10_k"],
-        weibull_m=mat["weibull_m"],
-        platen_speed_m_s=speed,
-        platen_friction=load["platen_friction"],
+        **{field: case[sec][key] * spec.si for field, (sec, key, spec) in param_keys().items()},
         ramp_time_s=ramp,
         dt_s=dt,
-        av_alpha=num["av_alpha"],
-        av_beta=num["av_beta"],
-        artificial_stress_eps=num["artificial_stress_eps"],
-        xsph_eps=num["xsph_eps"],
-        contact_chi=num["contact_chi"],
     )
     return Setup(model=model, params=params, particles=make_particles(specimen),
                  specimen=specimen, n_steps=n_steps, dt_s=dt, case=case)

@@ -23,7 +23,7 @@ The drawing convention (docs/cad.md has it with pictures in words):
 `case_from_dxf(path)` returns a raw case dict (`meta`, `specimen`, `flaws`; every other key takes
 its default or comes from `base`), already validated by `config.resolve_case` (flaws inside the
 specimen with a 2 dx ligament, no overlaps, width >= dx) with errors naming the DXF entity.
-`python -m rocksph_jax.dxf DRAWING.dxf --toml CASE.toml --preview PREVIEW.png` writes the
+`python -m rocksph_jax.case.dxf DRAWING.dxf --toml CASE.toml --preview PREVIEW.png` writes the
 equivalent case file and a picture of the particles over the drawing.
 
 Needs the optional extra `cad` (ezdxf, shapely): `pip install rocksph_jax[cad]`.
@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from rocksph_jax import config
+from rocksph_jax.case import config
 
 __all__ = ["DxfFlaw", "read_drawing", "case_from_dxf", "case_toml_text", "plot_preview", "main"]
 
@@ -322,8 +322,8 @@ def plot_preview(case: Mapping[str, Any], path: str | Path,
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    from rocksph_jax.case.scenes import make_particles
     from rocksph_jax.io import atomic_path
-    from rocksph_jax.scenes import make_particles
 
     resolved = config.resolve_case(case)
     spec = config.specimen_from_case(resolved)
@@ -368,7 +368,7 @@ def plot_preview(case: Mapping[str, Any], path: str | Path,
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m rocksph_jax.dxf",
+        prog="python -m rocksph_jax.case.dxf",
         description="Read a specimen drawing (DXF) into a rocksph case; see docs/cad.md.")
     p.add_argument("drawing", help="DXF file (layers SPECIMEN and FLAWS)")
     p.add_argument("--toml", help="write the equivalent case file here")

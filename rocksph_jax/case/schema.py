@@ -1,10 +1,13 @@
-"""The one defaults table of a case file: value, unit, allowed range and why, per TOML key.
+"""The one table of case keys: value, unit, allowed range, why, and where it goes in SI.
 
 `DEFAULTS[section][key]` is a `Key`. The table is what `config.load_case` fills in, what it checks
-types and ranges against, and what `docs/defaults.md` shows (`markdown_tables()` writes the tables
-of that page). Units are the user's (mm, MPa, GPa, degrees, strain as a fraction); the library
-converts to SI. `DEFAULT_FLAWS` is the flaw of the built-in default case (`cases/default.toml`);
-a case file without `[[flaws]]` is an intact specimen.
+types and ranges against, what `config.build` converts to `Params` (`Key.param`, `Key.si`) and
+`Model` (`Key.model`) fields, what the calibration's fit parameters take their field, unit,
+factor and bounds from (`calibration.transforms`), and what `docs/defaults.md` shows
+(`markdown_tables()` writes the tables of that page). Units are the user's (mm, MPa, GPa,
+degrees, strain as a fraction); the library converts to SI. `DEFAULT_FLAWS` is the flaw of
+the built-in default case (`cases/default.toml`); a case file without `[[flaws]]` is an intact
+specimen.
 
 Ranges that involve two keys (residual cohesion <= cohesion, dilatancy <= friction angle, the
 Poisson ratio implied by the moduli, dx <= min(width, height) / 4, flaws inside the specimen) are
@@ -17,7 +20,8 @@ import copy
 import dataclasses
 import math
 
-__all__ = ["Key", "DEFAULTS", "DEFAULT_FLAWS", "SECTIONS", "markdown_tables"]
+__all__ = ["Key", "DEFAULTS", "DEFAULT_FLAWS", "SECTIONS", "markdown_tables", "key", "param_keys",
+           "model_keys"]
 
 Value = bool | int | float | str | list[float]
 
@@ -42,6 +46,9 @@ class Key:
     also: tuple[float, ...] = ()
     choices: tuple[str, ...] = ()
     note: str = ""  # extra text for the allowed range (a constraint involving another key)
+    param: str = ""  # the Params field this key sets (SI value = value * si), if any
+    si: float = 1.0  # factor user unit -> SI (MPa -> Pa: 1e6; deg -> rad: pi / 180)
+    model: str = ""  # the Model field this key sets, if any (same value)
 
     @property
     def kind(self) -> str:
@@ -96,6 +103,7 @@ def _num(x: float) -> str:
 
 
 _POS = dict(lo=0.0, lo_open=True)
+_MPA, _GPA, _DEG = 1e6, 1e9, math.pi / 180.0  # user unit -> SI
 
 DEFAULTS: dict[str, dict[str, Key]] = {
     "meta": {
@@ -138,23 +146,27 @@ DEFAULTS: dict[str, dict[str, Key]] = {
     },
     "material": {
         "density_kg_m3": Key(2410.0, "kg/m^3", "Table 1 (sandstone, Yang et al.).", lo=100.0,
-                             hi=25000.0),
+                             hi=25000.0, param="density_kg_m3"),
         "bulk_modulus_GPa": Key(3.31, "GPa", "Table 1.", lo=0.0, lo_open=True, hi=1000.0,
-                                note="with shear_modulus_GPa: Poisson ratio in (-1, 0.5)"),
+                                note="with shear_modulus_GPa: Poisson ratio in (-1, 0.5)",
+                                    param="bulk_modulus_pa", si=_GPA),
         "shear_modulus_GPa": Key(2.5, "GPa", "Table 1 (E 5.99 GPa, nu 0.198).", lo=0.0,
-                                 lo_open=True, hi=1000.0),
-        "cohesion_MPa": Key(15.0, "MPa", "Table 1.", lo=0.0, lo_open=True, hi=1000.0),
+                                 lo_open=True, hi=1000.0, param="shear_modulus_pa", si=_GPA),
+        "cohesion_MPa": Key(15.0, "MPa", "Table 1.", lo=0.0, lo_open=True, hi=1000.0,
+                            param="cohesion_pa", si=_MPA),
         "residual_cohesion_MPa": Key(
-            1.5, "MPa", "Not in the paper: 10 % of the cohesion.", lo=0.0, note="<= cohesion_MPa"
+            1.5, "MPa", "Not in the paper: 10 % of the cohesion.", lo=0.0, hi=1000.0,
+            note="<= cohesion_MPa", param="residual_cohesion_pa", si=_MPA,
         ),
-        "friction_angle_deg": Key(45.0, "deg", "Table 1.", lo=0.0, hi=90.0, hi_open=True),
+        "friction_angle_deg": Key(45.0, "deg", "Table 1.", lo=0.0, hi=90.0, hi_open=True,
+                                  param="friction_angle_rad", si=_DEG),
         "dilatancy_angle_deg": Key(
             0.0, "deg", "Not in the paper: non-associated, no dilatancy.", lo=0.0,
-            note="<= friction_angle_deg",
+            note="<= friction_angle_deg", param="dilatancy_angle_rad", si=_DEG,
         ),
         "softening_threshold": Key(
             0.003, "1", "Not in the paper: plastic strain at which c reaches c_R (eq. 20).",
-            lo=0.0, lo_open=True, hi=1.0,
+            lo=0.0, lo_open=True, hi=1.0, param="softening_threshold",
         ),
         "weibull_log10_k": Key(
             29.0,
@@ -162,15 +174,16 @@ DEFAULTS: dict[str, dict[str, Key]] = {
             "Not in the paper: with m = 9, GK tensile strength ~7 MPa at 2/s; gives mixed "
             "tensile wing + shear cracking on the 45 deg case (10^32: pure splitting).",
             lo=0.0,
-            hi=100.0,
+            hi=100.0, param="weibull_log10_k",
         ),
         "weibull_m": Key(9.0, "1", "Not in the paper: Weibull modulus, typical of rock (6-12).",
-                         lo=0.0, lo_open=True, hi=100.0),
+                         lo=0.0, lo_open=True, hi=100.0, param="weibull_m"),
     },
     "loading": {
-        "platen_speed_m_s": Key(0.2, "m/s", "Section 5.1.1: top platen at 0.2 m/s.", **_POS),
+        "platen_speed_m_s": Key(0.2, "m/s", "Section 5.1.1: top platen at 0.2 m/s.", **_POS,
+                                param="platen_speed_m_s"),
         "platen_friction": Key(0.3, "1", "Not in the paper (it studies 0.1-0.9): mid value.",
-                               lo=0.0, hi=2.0),
+                               lo=0.0, hi=2.0, param="platen_friction"),
         "final_strain": Key(0.012, "1", "Elastically ~75 MPa (E' = 6.24 GPa): past the peak.",
                             lo=0.0, lo_open=True, hi=0.2),
         "ramp_transit_times": Key(
@@ -179,16 +192,18 @@ DEFAULTS: dict[str, dict[str, Key]] = {
         ),
     },
     "model": {
-        "plasticity": Key(True, "", "Drucker-Prager shear failure (eqs. 18-22)."),
-        "damage": Key(True, "", "Grady-Kipp tensile damage (eqs. 23-25)."),
-        "friction": Key(True, "", "Coulomb friction at the platens (eq. 27)."),
-        "artificial_stress": Key(True, "", "Monaghan/Gray artificial stress: no tensile clumping."),
-        "xsph": Key(True, "", "XSPH velocity smoothing (eq. 17, sign corrected)."),
+        "plasticity": Key(True, "", "Drucker-Prager shear failure (eqs. 18-22).",
+                          model="plasticity"),
+        "damage": Key(True, "", "Grady-Kipp tensile damage (eqs. 23-25).", model="damage"),
+        "friction": Key(True, "", "Coulomb friction at the platens (eq. 27).", model="friction"),
+        "artificial_stress": Key(True, "", "Monaghan/Gray artificial stress: no tensile clumping.",
+                                 model="artificial_stress"),
+        "xsph": Key(True, "", "XSPH velocity smoothing (eq. 17, sign corrected).", model="xsph"),
         "tension": Key(
             "paper",
             "",
             "'paper': DP only where I1 < 0; 'cap': DP everywhere with Bui's tension cap.",
-            choices=("paper", "cap"),
+            choices=("paper", "cap"), model="tension",
         ),
         "sharpness": Key(0.0, "1", "0 = hard switches (the paper); > 0 = smooth, for gradients.",
                          lo=0.0),
@@ -197,29 +212,32 @@ DEFAULTS: dict[str, dict[str, Key]] = {
             "",
             "'ghost': mirror particles across the platens + penalty backstop (docs/platens.md); "
             "'penalty': the paper's penalty contact only.",
-            choices=("ghost", "penalty"),
+            choices=("ghost", "penalty"), model="platen_boundary",
         ),
     },
     "numerics": {
         "h_over_dx": Key(1.3, "1", "Smoothing length h = 1.3 dx (design range 1.2-1.5).", lo=1.0,
-                         hi=2.0),
+                         hi=2.0, model="h_over_dx"),
         "cfl": Key(0.3, "1", "dt = cfl * h / (c_l + platen speed); 0.3 is the usual SPH choice.",
                    lo=0.0, lo_open=True, hi=0.5),
         "dtype": Key("float32", "", "float32 is fast; positions as X0 + u keep its digits.",
-                     choices=("float32", "float64")),
+                     choices=("float32", "float64"), model="dtype"),
         "record_every": Key(20, "steps", "Curve sample spacing: ~1,300 points per default run.",
-                            lo=1),
+                            lo=1, model="record_every"),
         "neighbour_capacity": Key(
             0, "", "0 = automatic: 1.25 x the lattice count within 2h + skin, multiple of 4.",
             lo=4, also=(0,),
         ),
-        "av_alpha": Key(1.0, "1", "Monaghan artificial viscosity alpha (~1).", lo=0.0),
-        "av_beta": Key(1.0, "1", "Monaghan artificial viscosity beta (1-2).", lo=0.0),
+        "av_alpha": Key(1.0, "1", "Monaghan artificial viscosity alpha (~1).", lo=0.0,
+                        param="av_alpha"),
+        "av_beta": Key(1.0, "1", "Monaghan artificial viscosity beta (1-2).", lo=0.0,
+                       param="av_beta"),
         "artificial_stress_eps": Key(0.3, "1", "Monaghan/Gray artificial stress epsilon (~0.3).",
-                                     lo=0.0, hi=1.0),
-        "xsph_eps": Key(0.5, "1", "XSPH epsilon (0.5 is common).", lo=0.0, hi=1.0),
+                                     lo=0.0, hi=1.0, param="artificial_stress_eps"),
+        "xsph_eps": Key(0.5, "1", "XSPH epsilon (0.5 is common).", lo=0.0, hi=1.0,
+                        param="xsph_eps"),
         "contact_chi": Key(0.5, "1", "Platen penalty relaxation chi in f_n (eq. 28), in [0, 1).",
-                           lo=0.0, hi=1.0, hi_open=True),
+                           lo=0.0, hi=1.0, hi_open=True, param="contact_chi"),
         "chunk_steps": Key(500, "steps", "Host checks (progress, overflow, NaN) every 500 steps.",
                            lo=1, note="a multiple of record_every"),
     },
@@ -230,6 +248,27 @@ SECTIONS: tuple[str, ...] = tuple(DEFAULTS)
 DEFAULT_FLAWS: list[dict[str, Value]] = [
     {key: copy.deepcopy(spec.default) for key, spec in DEFAULTS["flaws"].items()}
 ]
+
+
+def key(path: str) -> Key:
+    """The `Key` of 'section.key' (ValueError naming the known keys otherwise)."""
+    section, _, name = path.partition(".")
+    if section not in DEFAULTS or name not in DEFAULTS[section]:
+        raise ValueError(f"case key {path!r} is unknown: allowed section.key of "
+                         + ", ".join(SECTIONS))
+    return DEFAULTS[section][name]
+
+
+def param_keys() -> dict[str, tuple[str, str, Key]]:
+    """Params field -> (section, key, Key) for every case key that sets a Params field."""
+    return {s.param: (sec, k, s) for sec, keys in DEFAULTS.items() for k, s in keys.items()
+            if s.param}
+
+
+def model_keys() -> dict[str, tuple[str, str, Key]]:
+    """Model field -> (section, key, Key) for every case key that sets a Model field as is."""
+    return {s.model: (sec, k, s) for sec, keys in DEFAULTS.items() for k, s in keys.items()
+            if s.model}
 
 
 def markdown_tables() -> str:
