@@ -50,8 +50,8 @@ def _time(fn, repeats: int = 1) -> float:
 
 def measure(dx_mm: float, batch: int, n_steps: int, diagnose: bool, repeats: int) -> list[dict]:
     from rocksph_jax import initial_state, simulate
-    from rocksph_jax import integrate as integ
-    from rocksph_jax.batch import stack_params
+    from rocksph_jax.run.batch import stack_params
+    from rocksph_jax.sph import integrate as integ
 
     setups = _setups(dx_mm, batch)
     s = setups[0]

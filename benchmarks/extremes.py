@@ -77,7 +77,7 @@ FINE_DX = {1.0: 0.5, 2.0: 1.0}  # base dx -> the fine corner
 
 def _mean_stress(model, params, state, n_steps, chunk):
     """Mean axial stress (MPa) of the curve from a chunked scan (jittable chunks, jvp-able)."""
-    from rocksph_jax.runner import _jit_simulate
+    from rocksph_jax.run.chunks import _jit_simulate
 
     total = 0.0
     for _ in range(n_steps // chunk):
@@ -88,8 +88,10 @@ def _mean_stress(model, params, state, n_steps, chunk):
 
 def run_corner(name: str, sets: list[str], base: list[str] = BASE, grad: bool = True) -> dict:
     """Run one corner; returns a row (see the module docstring)."""
-    from rocksph_jax import config, runner
-    from rocksph_jax.integrate import initial_state
+    from rocksph_jax.case import config
+    from rocksph_jax.run import chunks
+    from rocksph_jax.run.records import record_to_curve
+    from rocksph_jax.sph.integrate import initial_state
 
     t0 = time.perf_counter()
     case = config.load_case(None, [*base, *sets])
@@ -103,10 +105,10 @@ def run_corner(name: str, sets: list[str], base: list[str] = BASE, grad: bool = 
                  "dtype": setup.model.dtype}
     guard, kind = "", ""
     try:
-        out = runner.run_chunked(setup.model, setup.params, state0, n_steps, chunk_steps=chunk,
+        out = chunks.run_chunked(setup.model, setup.params, state0, n_steps, chunk_steps=chunk,
                                  progress=False)
         model, records, finished = out.model, out.records, True
-    except runner.SimulationError as err:
+    except chunks.SimulationError as err:
         guard, kind, records, finished = str(err), err.kind, err.records, False
         model = err.model or setup.model
     row["finished"] = finished
@@ -116,7 +118,7 @@ def run_corner(name: str, sets: list[str], base: list[str] = BASE, grad: bool = 
         row.update(nan=kind == "non-finite", peak_MPa=float("nan"),
                    energy=float("nan"), vmax_m_s=float("nan"))
     else:
-        curve = runner.record_to_curve(model, records)
+        curve = record_to_curve(model, records)
         after = curve["time_s"] > float(setup.params.ramp_time_s)
         ke, w = curve["kinetic_energy"][after], curve["external_work"][after]
         ratio = ke / np.where(w > 0, w, np.nan)

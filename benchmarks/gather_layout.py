@@ -1,4 +1,4 @@
-"""Why `rocksph_jax.gather.take` exists: neighbour-gather layouts timed on this device.
+"""Why `rocksph_jax.sph.gather.take` exists: neighbour-gather layouts timed on this device.
 
     python benchmarks/gather_layout.py [--json]
 
@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rocksph_jax.gather import take
+from rocksph_jax.sph.gather import take
 
 N, K, B = 4972, 32, 4
 

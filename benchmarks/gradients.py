@@ -37,7 +37,7 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "single_flaw_45deg.
 
 
 def _setup(dx_mm: float, dtype: str):
-    from rocksph_jax import config
+    from rocksph_jax.case import config
 
     sets = ["specimen.width_mm=20", "specimen.height_mm=40", f"specimen.dx_mm={dx_mm}",
             "flaws.0.length_mm=10", "flaws.0.width_mm=2.5", "flaws.0.centre_mm=[10.0,20.0]",
@@ -70,7 +70,7 @@ def measure(dx_mm: float, n_steps: int, dtype: str = "float32") -> dict[str, flo
     import jax
     import jax.numpy as jnp
 
-    from rocksph_jax import integrate
+    from rocksph_jax.sph import integrate
 
     s = _setup(dx_mm, dtype)
     model, params = s.model, s.params

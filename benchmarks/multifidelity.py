@@ -46,7 +46,7 @@ N_STATIONS = 36
 def _problem(dx_mm: float, names: list[str], target_strain: np.ndarray | None,
              target_stress: np.ndarray | None):
     from calibration import curves, fit, losses, make_synthetic, transforms
-    from rocksph_jax import integrate
+    from rocksph_jax.sph import integrate
 
     s = make_synthetic.tiny_setup(f"specimen.dx_mm={dx_mm}")
     st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)

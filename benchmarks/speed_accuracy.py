@@ -46,7 +46,7 @@ def _sweeps(quick: bool) -> list[tuple[str, str, list[str]]]:
 
 def run_one(sets: list[str]) -> dict:
     from rocksph_jax import build, initial_state, load_case, record_to_curve, run_chunked
-    from rocksph_jax.analysis import curve_summary
+    from rocksph_jax.report.metrics import curve_summary
 
     s = build(load_case(None, [*BASE, *sets]))
     st = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)

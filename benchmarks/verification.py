@@ -1,4 +1,4 @@
-"""Print the analytic verification numbers the tests assert (DESIGN section 4), measured.
+"""Print the analytic verification numbers the tests assert (docs/verification.md), measured.
 
     python benchmarks/verification.py          # ~2 minutes on 2 cores
 

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from calibration import curves, fit, transforms
-from rocksph_jax.state import Model, Params, State
+from rocksph_jax.sph.state import Model, Params, State
 
 __all__ = ["analyse", "gradient_norm_history", "FOUR_FIELDS"]
 

@@ -119,8 +119,9 @@ def main_calibrate(args: argparse.Namespace) -> int:
     import jax
 
     from calibration import analysis, curves, fit, losses, plots, transforms
-    from rocksph_jax import config, integrate
+    from rocksph_jax.case import config
     from rocksph_jax.io import atomic_path
+    from rocksph_jax.sph import integrate
 
     specs = transforms.specs([n for n in args.fit.split(",") if n.strip()])
     starts = transforms.parse_assignments(args.start)
@@ -225,7 +226,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
 def calibrate_case(case: dict, argv: list[str], out: str | Path) -> int:
     """Write a (raw or resolved) case dict to `out`/case.toml and calibrate it with the
     `calibrate` options `argv` (everything but CASE and --out). Used by the experiment scripts."""
-    from rocksph_jax import config
+    from rocksph_jax.case import config
     from rocksph_jax.io import atomic_path
 
     out = Path(out)

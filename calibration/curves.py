@@ -23,9 +23,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rocksph_jax.integrate import Record
 from rocksph_jax.io import read_experimental_curve
-from rocksph_jax.state import Model, Params
+from rocksph_jax.sph.integrate import Record
+from rocksph_jax.sph.state import Model, Params
 
 __all__ = ["Stations", "record_strains", "make_stations", "station_grid", "extended_curve",
            "sample", "resample", "load_curve", "common_range"]
@@ -51,7 +51,7 @@ def record_strains(model: Model, params: Params, n_steps: int) -> np.ndarray:
     n_rec = n_steps // every
     t = (np.arange(1, n_rec + 1, dtype=np.float64) * every) * float(params.dt_s)
     speed, ramp = float(params.platen_speed_m_s), max(float(params.ramp_time_s), 1e-30)
-    x = np.clip(t / ramp, 0.0, 1.0)  # float64 twin of rocksph_jax.loading.platen_displacement
+    x = np.clip(t / ramp, 0.0, 1.0)  # float64 twin of rocksph_jax.sph.loading.platen_displacement
     disp = np.where(t < ramp, speed * ramp * (x**3 - 0.5 * x**4), speed * (t - 0.5 * ramp))
     return disp / model.height_m
 

@@ -39,7 +39,7 @@ SEED = 0
 
 def tiny_setup(*extra: str):
     """`config.Setup` of the tiny 45 deg scene (needs 64-bit JAX: float64)."""
-    from rocksph_jax import config
+    from rocksph_jax.case import config
 
     return config.build(config.load_case(EXAMPLE, [*TINY_SETS, *extra]))
 
@@ -49,13 +49,14 @@ def synthetic_curve(noise_mpa: float = NOISE_MPA, seed: int = SEED, *extra: str
     """(strain fraction, noisy stress MPa, clean stress MPa) at every record of the tiny run."""
     import jax
 
-    from rocksph_jax import integrate, runner
+    from rocksph_jax.run import records
+    from rocksph_jax.sph import integrate
 
     s = tiny_setup(*extra)
     st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
     _, rec = jax.jit(integrate.simulate, static_argnums=(0, 3))(s.model, s.params, st,
                                                                  s.n_steps)
-    c = runner.record_to_curve(s.model, rec)
+    c = records.record_to_curve(s.model, rec)
     e, clean = c["axial_strain"], c["axial_stress_MPa"]
     noisy = clean + noise_mpa * np.random.default_rng(seed).standard_normal(clean.shape)
     return e, np.maximum(noisy, 0.0), clean

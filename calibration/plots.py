@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from rocksph_jax.plotting import new_figure, save_figure
+from rocksph_jax.report.figures import new_figure, save_figure
 
 __all__ = ["plot_fit_curve", "plot_loss_history", "plot_parameter_traces", "plot_sensitivity",
            "plot_all"]

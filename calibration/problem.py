@@ -28,8 +28,8 @@ import numpy as np
 
 from calibration import curves, losses, transforms
 from calibration.transforms import ParamSpec
-from rocksph_jax.integrate import simulate
-from rocksph_jax.state import Model, Params, State
+from rocksph_jax.sph.integrate import simulate
+from rocksph_jax.sph.state import Model, Params, State
 
 __all__ = ["Mode", "Problem", "JointProblem", "raw_specs", "sampled_curve", "curve_jacobian"]
 

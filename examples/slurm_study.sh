@@ -8,7 +8,7 @@
 # NGROUPS: `rocksph study STUDY.toml --list` prints the compile groups (points sharing one
 # compile run as one batch in one task: a GPU task vmaps them). Finished points are skipped, so
 # a failed or timed-out task is simply resubmitted. From Python, the same in one call:
-#   rocksph_jax.cluster.submit_study("examples/studies/flaw_length.toml", "runs/studies/fl",
+#   rocksph_jax.studies.cluster.submit_study("examples/studies/flaw_length.toml", "runs/studies/fl",
 #                                    executor="slurm", slurm_partition="gpu", gpus_per_node=1)
 #
 #SBATCH --job-name=rocksph-study

@@ -19,13 +19,14 @@ output boundary (curves compression positive).
 
 __version__ = "0.1.0"
 
-from rocksph_jax.config import Setup, build, case_to_toml, load_case
-from rocksph_jax.integrate import Record, initial_state, simulate, step
-from rocksph_jax.materials.point import material_point, uniaxial_plane_strain_point
-from rocksph_jax.neighbours import NeighbourList
-from rocksph_jax.runner import SimulationError, record_to_curve, run_chunked
-from rocksph_jax.scenes import Flaw, Specimen, make_particles
-from rocksph_jax.state import Model, Params, State
+from rocksph_jax.case.config import Setup, build, case_to_toml, load_case
+from rocksph_jax.case.scenes import Flaw, Specimen, make_particles
+from rocksph_jax.run.chunks import SimulationError, run_chunked
+from rocksph_jax.run.records import record_to_curve
+from rocksph_jax.sph.integrate import Record, initial_state, simulate, step
+from rocksph_jax.sph.materials.point import material_point, uniaxial_plane_strain_point
+from rocksph_jax.sph.neighbours import NeighbourList
+from rocksph_jax.sph.state import Model, Params, State
 
 __all__ = [
     "__version__",

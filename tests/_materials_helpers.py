@@ -8,7 +8,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from rocksph_jax.state import Model, Params
+from rocksph_jax.sph.state import Model, Params
 
 ROCK = dict(
     density_kg_m3=2410.0,

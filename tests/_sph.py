@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rocksph_jax import config
+from rocksph_jax.case import config
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

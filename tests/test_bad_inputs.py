@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rocksph_jax import cli, config, io
+from rocksph_jax import cli, io
+from rocksph_jax.case import config
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from calibration import cheng2018, cli, make_synthetic, yang2022
-from rocksph_jax import config
+from rocksph_jax.case import config
 
 DATA = Path(__file__).resolve().parents[1] / "calibration" / "data"
 CURVE = DATA / "synthetic_45deg_curve.csv"

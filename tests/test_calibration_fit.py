@@ -14,7 +14,7 @@ import optax
 import pytest
 
 from calibration import analysis, curves, fit, losses, make_synthetic, transforms
-from rocksph_jax import integrate
+from rocksph_jax.sph import integrate
 
 NAMES = list(make_synthetic.TRUTH)
 TRUTH = np.array(list(make_synthetic.TRUTH.values()))

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from calibration import analysis, curves, fit, losses, make_synthetic, transforms
-from rocksph_jax import integrate
+from rocksph_jax.sph import integrate
 
 FIELDS = analysis.FOUR_FIELDS
 N_STATIONS = 36

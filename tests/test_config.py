@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from rocksph_jax.config import (
+from rocksph_jax.case.config import (
     DEFAULT_CASE_PATH,
     auto_neighbour_capacity,
     build,
@@ -16,9 +16,9 @@ from rocksph_jax.config import (
     load_case,
     resolve_case,
 )
-from rocksph_jax.defaults import DEFAULT_FLAWS, DEFAULTS, markdown_tables
-from rocksph_jax.loading import time_to_displacement
-from rocksph_jax.scenes import double_flaw, make_particles
+from rocksph_jax.case.scenes import double_flaw, make_particles
+from rocksph_jax.case.schema import DEFAULT_FLAWS, DEFAULTS, markdown_tables
+from rocksph_jax.sph.loading import time_to_displacement
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "examples").glob("*.toml"))

@@ -12,8 +12,8 @@ import pytest
 ezdxf = pytest.importorskip("ezdxf")
 pytest.importorskip("shapely")
 
-from rocksph_jax import config, dxf  # noqa: E402
-from rocksph_jax.scenes import make_particles  # noqa: E402
+from rocksph_jax.case import config, dxf  # noqa: E402
+from rocksph_jax.case.scenes import make_particles  # noqa: E402
 
 ORIGIN = (120.0, -35.0)  # where the specimen's bottom-left corner sits in the drawing (mm)
 

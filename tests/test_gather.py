@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rocksph_jax.gather import UNROLL_BATCH, take
+from rocksph_jax.sph.gather import UNROLL_BATCH, take
 
 N, K, F = 30, 6, 3
 RNG = np.random.default_rng(7)
@@ -80,7 +80,7 @@ def test_bad_input():
 
 
 def test_materialise_is_the_identity_in_value_and_derivatives():
-    from rocksph_jax.gather import materialise
+    from rocksph_jax.sph.gather import materialise
 
     np.testing.assert_array_equal(jax.jit(materialise)(A), A)
     f = lambda th: jnp.sum(jnp.sin(materialise(A * th)) ** 2)  # noqa: E731

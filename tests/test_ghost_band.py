@@ -5,8 +5,8 @@ import jax
 import numpy as np
 import pytest
 
-from rocksph_jax import contact, integrate, physics
-from rocksph_jax.loading import platen_displacement
+from rocksph_jax.sph import contact, integrate, physics
+from rocksph_jax.sph.loading import platen_displacement
 from tests import _sph
 
 _sim = jax.jit(integrate.simulate, static_argnums=(0, 3))

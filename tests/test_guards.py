@@ -13,8 +13,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rocksph_jax import cli, config, io, runner
-from rocksph_jax.integrate import initial_state
+from rocksph_jax import cli, io
+from rocksph_jax.case import config
+from rocksph_jax.run import chunks
+from rocksph_jax.sph.integrate import initial_state
 
 SETS = ["flaws=[]", "specimen.width_mm=10", "specimen.height_mm=20", "specimen.dx_mm=2",
         "loading.final_strain=0.006", "numerics.chunk_steps=100", "meta.name=tiny"]
@@ -29,7 +31,7 @@ def tiny():
 
 
 def _run(setup, state, n_steps, **kw):
-    return runner.run_chunked(setup.model, setup.params, state, n_steps, chunk_steps=100,
+    return chunks.run_chunked(setup.model, setup.params, state, n_steps, chunk_steps=100,
                               progress=False, **kw)
 
 
@@ -42,7 +44,7 @@ def test_nan_guard_names_step_time_particle_and_hands_over_the_last_good_state(t
     def on_failure(model, st, good):
         seen["step"], seen["good"] = int(st.step), good
 
-    with pytest.raises(runner.SimulationError) as info:
+    with pytest.raises(chunks.SimulationError) as info:
         _run(setup, bad, 200, on_failure=on_failure)
     err = info.value
     assert err.kind == "non-finite" and err.last_good_step == 200 and seen["step"] == 200
@@ -58,7 +60,7 @@ def test_nan_guard_names_step_time_particle_and_hands_over_the_last_good_state(t
 def test_domain_guard_names_the_particle(tiny):
     setup, state = tiny
     far = state.replace(u=state.u.at[5].set(jnp.array([0.05, 0.0], state.u.dtype)))  # 50 mm
-    with pytest.raises(runner.SimulationError) as info:
+    with pytest.raises(chunks.SimulationError) as info:
         _run(setup, far, 200)
     err = info.value
     assert err.kind == "domain" and err.particle == 5 and err.step == 100
@@ -74,8 +76,8 @@ def test_speed_guard(tiny):
     params = setup.params.replace(density_kg_m3=setup.params.density_kg_m3 * 1e4)
     c_l = float(params.p_wave_speed_m_s)
     fast = state.replace(v=state.v.at[:, 0].set(2.0 * c_l))
-    with pytest.raises(runner.SimulationError) as info:
-        runner.run_chunked(setup.model, params, fast, 200, chunk_steps=100, progress=False)
+    with pytest.raises(chunks.SimulationError) as info:
+        chunks.run_chunked(setup.model, params, fast, 200, chunk_steps=100, progress=False)
     err = info.value
     assert err.kind == "speed" and err.step == 20 and err.last_good_step == 0
     assert f"the P-wave speed c_l = {c_l:.4g} m/s" in str(err)
@@ -89,7 +91,7 @@ def test_guard_stop_through_the_cli_writes_last_good_state_and_curve(tiny, tmp_p
     restart state of the last good chunk."""
     setup, _ = tiny
     c_l = float(setup.params.p_wave_speed_m_s)
-    monkeypatch.setattr(runner, "SPEED_LIMIT_OVER_CL", 0.5 / c_l)
+    monkeypatch.setattr(chunks, "SPEED_LIMIT_OVER_CL", 0.5 / c_l)
     case = tmp_path / "tiny.toml"
     case.write_text(config.case_to_toml(setup.case))
     out = tmp_path / "out"
@@ -118,10 +120,10 @@ def test_hopeless_overflow_reports_the_capacity_needed(tiny, monkeypatch):
     state = initial_state(model, setup.params, setup.particles.X0, setup.particles.edge_weight)
     assert bool(state.nbrs.overflow)
     need = int(state.nbrs.max_count)
-    monkeypatch.setattr(runner, "MAX_CAPACITY_FACTOR", 0.05)  # limit below the lattice count
-    assert runner.capacity_limits(model)[0] == 4
-    with pytest.raises(runner.SimulationError) as info:
-        runner.run_chunked(model, setup.params, state, 100, chunk_steps=100, progress=False)
+    monkeypatch.setattr(chunks, "MAX_CAPACITY_FACTOR", 0.05)  # limit below the lattice count
+    assert chunks.capacity_limits(model)[0] == 4
+    with pytest.raises(chunks.SimulationError) as info:
+        chunks.run_chunked(model, setup.params, state, 100, chunk_steps=100, progress=False)
     err = info.value
     assert err.kind == "capacity" and err.step == 0
     assert f"neighbour capacity needed {need} (limit 4" in str(err)
@@ -138,7 +140,7 @@ def test_overflow_inside_a_chunk_is_recovered(tiny):
     assert not bool(state.nbrs.overflow) and int(state.nbrs.max_count) == 24
     y = state.X0[:, 1] - 0.5 * model.height_m
     state = state.replace(u=state.u.at[:, 1].set(-0.15 * y))
-    out = runner.run_chunked(model, setup.params, state, 100, chunk_steps=100, progress=False)
+    out = chunks.run_chunked(model, setup.params, state, 100, chunk_steps=100, progress=False)
     assert out.retries >= 1 and not bool(out.state.nbrs.overflow)
     assert out.model.neighbour_capacity >= int(out.state.nbrs.max_count) >= 30
     assert np.all(np.asarray(out.records.finite)) and int(out.state.step) == 100
@@ -149,8 +151,8 @@ def test_grid_grows_to_cover_escaped_particles(tiny):
     model = setup.model
     x3 = float(state.X0[3, 0])  # 7 mm; moved to x = -13 mm: beyond the 2 x 5.8 mm grid margin
     out = state.replace(u=state.u.at[3].set(jnp.array([-0.013 - x3, 0.0], state.u.dtype)))
-    grown = runner.grow_capacity(model, out)
+    grown = chunks.grow_capacity(model, out)
     assert grown.grid_margin_m >= 0.013
     very = state.replace(u=state.u.at[3].set(jnp.array([-1.0, 0.0], state.u.dtype)))
-    capped = runner.grow_capacity(model, very).grid_margin_m
-    assert capped <= runner.DOMAIN_MARGIN * model.height_m + model.cutoff_m + 1e-12
+    capped = chunks.grow_capacity(model, very).grid_margin_m
+    assert capped <= chunks.DOMAIN_MARGIN * model.height_m + model.cutoff_m + 1e-12

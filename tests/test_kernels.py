@@ -1,4 +1,4 @@
-"""Cubic spline kernel: normalisation, derivative, and SPH gradient consistency (DESIGN 4)."""
+"""Cubic spline kernel: normalisation, derivative, and SPH gradient consistency."""
 
 import math
 
@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rocksph_jax import kernels
+from rocksph_jax.sph import kernels
 
 
 @pytest.mark.parametrize("h", [1e-3, 1.3e-3])
@@ -37,8 +37,8 @@ def test_derivative_matches_autodiff_and_support():
 
 
 def _lattice_pairs(n=13, dx=1.0e-3, h_over_dx=1.3):
-    from rocksph_jax import integrate, physics
-    from rocksph_jax.state import Model
+    from rocksph_jax.sph import integrate, physics
+    from rocksph_jax.sph.state import Model
 
     i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     X0 = jnp.asarray(np.stack([(i.ravel() + 0.5) * dx, (j.ravel() + 0.5) * dx], -1))
@@ -52,7 +52,7 @@ def _lattice_pairs(n=13, dx=1.0e-3, h_over_dx=1.3):
 def test_gradient_of_linear_field(corrected):
     """Plain SPH is within 2 % in the interior (lattice sum error); the corrected gradient
     (default in the solver) is exact to round-off everywhere, free surfaces included."""
-    from rocksph_jax import physics
+    from rocksph_jax.sph import physics
 
     X0, pairs = _lattice_pairs()
     A = jnp.array([[2.0, -3.0], [0.5, 1.5]])  # v = A x + c

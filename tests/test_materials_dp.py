@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rocksph_jax.materials import (
+from rocksph_jax.sph.materials import (
     dp_constants,
     plane_strain_ucs,
     softened_cohesion,
@@ -16,7 +16,7 @@ from rocksph_jax.materials import (
     uniaxial_plane_strain_point,
     xi,
 )
-from rocksph_jax.materials import return_map as _return_map
+from rocksph_jax.sph.materials import return_map as _return_map
 from tests._materials_helpers import (
     N,
     model,

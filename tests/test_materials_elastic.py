@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rocksph_jax.materials import (
+from rocksph_jax.sph.materials import (
     deviator,
     invariants,
     jaumann_rate,

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rocksph_jax.materials import (
+from rocksph_jax.sph.materials import (
     crack_speed,
     damage_cbrt_rate,
     failure_time,

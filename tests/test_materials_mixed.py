@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rocksph_jax.materials import (
+from rocksph_jax.sph.materials import (
     constitutive_update,
     damage_diagnostic,
     jaumann_rate,

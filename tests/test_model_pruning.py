@@ -6,7 +6,8 @@ import jax
 import numpy as np
 import pytest
 
-from rocksph_jax import integrate, runner
+from rocksph_jax.run import chunks, records
+from rocksph_jax.sph import integrate
 from tests import _sph
 
 ELASTIC = ["model.plasticity=false", "model.damage=false"]
@@ -44,9 +45,9 @@ def test_switched_off_physics_is_not_compiled(sets, absent):
 def _curve(*sets):
     s = _sph.setup(None, *TINY, *sets)
     st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
-    out = runner.run_chunked(s.model, s.params, st, s.n_steps, chunk_steps=s.n_steps,
+    out = chunks.run_chunked(s.model, s.params, st, s.n_steps, chunk_steps=s.n_steps,
                              progress=False)
-    return runner.record_to_curve(out.model, out.records)["axial_stress_MPa"]
+    return records.record_to_curve(out.model, out.records)["axial_stress_MPa"]
 
 
 def test_elastic_model_equals_full_model_with_failure_disabled_by_parameters():

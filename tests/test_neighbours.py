@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rocksph_jax import neighbours
+from rocksph_jax.sph import neighbours
 
 
 def _as_sets(nl):

@@ -10,9 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rocksph_jax import contact, integrate
-from rocksph_jax.materials.drucker_prager import plane_strain_ucs
-from rocksph_jax.materials.point import uniaxial_plane_strain_point
+from rocksph_jax.sph import contact, integrate
+from rocksph_jax.sph.materials.drucker_prager import plane_strain_ucs
+from rocksph_jax.sph.materials.point import uniaxial_plane_strain_point
 from tests import _sph
 
 K, G = 3.31e9, 2.5e9

@@ -1,5 +1,5 @@
-"""Tests of rocksph_jax.plotting on synthetic snapshots and curves (no solver run): every figure
-is written as a non-empty PNG/GIF, atomically, without pyplot."""
+"""Tests of rocksph_jax.report.figures on synthetic snapshots and curves (no solver run): every
+figure is written as a non-empty PNG/GIF, atomically, without pyplot."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from rocksph_jax import io, plotting
+from rocksph_jax import io
+from rocksph_jax.report import figures as plotting
 
 DX = 2.5e-3  # m
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -106,6 +107,6 @@ def test_synthetic_plot_run_from_file(tmp_path):
 
 
 def test_plotting_import_does_not_load_pyplot():
-    code = "import sys, rocksph_jax.plotting; print('matplotlib.pyplot' in sys.modules)"
+    code = "import sys, rocksph_jax.report.figures; print('matplotlib.pyplot' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -20,7 +20,8 @@ import h5py
 import numpy as np
 import pytest
 
-from rocksph_jax import cli, config, io
+from rocksph_jax import cli, io
+from rocksph_jax.case import config
 
 CASE = """\
 [meta]

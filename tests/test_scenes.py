@@ -6,7 +6,7 @@ import re
 import numpy as np
 import pytest
 
-from rocksph_jax.scenes import (
+from rocksph_jax.case.scenes import (
     DOUBLE_FLAW_LAYOUTS,
     Flaw,
     Specimen,

@@ -1,11 +1,12 @@
-"""Elastic SPH specimen between platens against analytic numbers (DESIGN section 4)."""
+"""Elastic SPH specimen between platens against analytic numbers (docs/verification.md)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rocksph_jax import integrate, runner
+from rocksph_jax.run import chunks, records
+from rocksph_jax.sph import integrate
 from tests import _sph
 
 K, G, RHO = 3.31e9, 2.5e9, 2410.0
@@ -17,8 +18,8 @@ C_L = np.sqrt((K + 4 * G / 3) / RHO)  # 1660 m/s
 def _run(s, n_steps=None, chunk=None):
     st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
     n = s.n_steps if n_steps is None else n_steps
-    out = runner.run_chunked(s.model, s.params, st, n, chunk_steps=chunk or n, progress=False)
-    return out, runner.record_to_curve(out.model, out.records)
+    out = chunks.run_chunked(s.model, s.params, st, n, chunk_steps=chunk or n, progress=False)
+    return out, records.record_to_curve(out.model, out.records)
 
 
 def _fit(curve, lo=0.3):
@@ -53,7 +54,7 @@ def test_chunked_equals_single_call_and_overflow_is_recovered():
     n = 400
     st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
     single, rec = jax.jit(integrate.simulate, static_argnums=(0, 3))(s.model, s.params, st, n)
-    chunked = runner.run_chunked(s.model, s.params, st, n, chunk_steps=100, progress=False)
+    chunked = chunks.run_chunked(s.model, s.params, st, n, chunk_steps=100, progress=False)
     for a, b in zip(
         jax.tree_util.tree_leaves(single), jax.tree_util.tree_leaves(chunked.state), strict=True
     ):
@@ -63,7 +64,7 @@ def test_chunked_equals_single_call_and_overflow_is_recovered():
     small = s.model.replace(neighbour_capacity=8)
     st8 = integrate.initial_state(small, s.params, s.particles.X0, s.particles.edge_weight)
     assert bool(st8.nbrs.overflow)
-    rec8 = runner.run_chunked(small, s.params, st8, n, chunk_steps=100, progress=False)
+    rec8 = chunks.run_chunked(small, s.params, st8, n, chunk_steps=100, progress=False)
     assert rec8.model.neighbour_capacity >= int(st8.nbrs.max_count)
     np.testing.assert_allclose(
         rec8.records.top_force_n_m, chunked.records.top_force_n_m, rtol=1e-10, atol=1e-6

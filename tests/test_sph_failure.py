@@ -4,7 +4,8 @@ CPU-sized resolution (dx = 2 mm, ~1,240 particles)."""
 import numpy as np
 import pytest
 
-from rocksph_jax import integrate, runner
+from rocksph_jax.run import chunks, records
+from rocksph_jax.sph import integrate
 from tests import _sph
 
 TIP_OFFSET_M = 0.007 * np.array([np.cos(np.pi / 4), np.sin(np.pi / 4)])
@@ -16,9 +17,9 @@ def flaw45():
     s = _sph.setup(None, "specimen.dx_mm=2", "loading.final_strain=0.005",
                    "numerics.record_every=10")
     st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
-    out = runner.run_chunked(s.model, s.params, st, s.n_steps, chunk_steps=250,
+    out = chunks.run_chunked(s.model, s.params, st, s.n_steps, chunk_steps=250,
                              snapshot_every=250, progress=False)
-    return s, out, runner.record_to_curve(out.model, out.records)
+    return s, out, records.record_to_curve(out.model, out.records)
 
 
 def test_peak_then_drop_without_nan(flaw45):

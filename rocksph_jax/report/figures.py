@@ -33,7 +33,8 @@ SHEAR_RGB = np.array([0.12, 0.35, 0.78])
 
 
 def failure_index(snapshot: Mapping[str, Any]) -> np.ndarray:
-    """Diagnostic D_fa = min(1, eps_p / max(eps_p) + D) (DESIGN section 3; pictures only)."""
+    """Diagnostic D_fa = min(1, eps_p / max(eps_p) + D): plastic strain scaled to its maximum
+    plus damage, the paper's failure-area measure (pictures only)."""
     eps_p = np.asarray(snapshot["plastic_strain"], dtype=np.float64)
     d = np.asarray(snapshot["damage"], dtype=np.float64)
     peak = float(eps_p.max()) if eps_p.size else 0.0
