@@ -228,7 +228,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from rocksph_jax.run.chunks import SimulationError
-    from rocksph_jax.run.pipeline import Interrupted
+    from rocksph_jax.run.signals import Interrupted
 
     def one_line(err: BaseException) -> str:
         return " ".join(str(err).split()) or type(err).__name__
@@ -247,6 +247,11 @@ def main(argv: list[str] | None = None) -> int:
               "run file keeps the last good state", file=sys.stderr)
         return 3
     except (Interrupted, KeyboardInterrupt) as err:
+        if args.command == "study":
+            print(f"rocksph study: interrupted ({one_line(err)}); every point with a result is "
+                  "kept: run the same `rocksph study` command again to continue",
+                  file=sys.stderr)
+            return 130
         run_file = getattr(err, "run_file", None) or "RUN.h5"
         print(
             f"rocksph {args.command}: interrupted ({one_line(err)}); continue with: rocksph "

@@ -1,4 +1,6 @@
-"""Host-side driver: `simulate` in chunks with progress, overflow retry, guards and snapshots.
+"""The one chunk loop of every run: `simulate` in host chunks with capacity growth, guards,
+a retry limit and signal handling, for a single run (`run_chunked`) or a vmapped batch
+(`chunk_loop` with `batch_stepper`, used by `rocksph_jax.run.batch`).
 
 A chunked run and one `simulate` call give the same numbers (the scan body is the same compiled
 function; the state, XSPH correction included, is carried whole between chunks). After each
@@ -28,7 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 import time
 from collections.abc import Callable
 from typing import Any
@@ -38,11 +39,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from rocksph_jax.run.records import snapshot_of
+from rocksph_jax.run.signals import Interrupted, Progress, interrupts
 from rocksph_jax.sph.contact import ghost_band_capacity
 from rocksph_jax.sph.integrate import Record, rebuild_neighbours, simulate
 from rocksph_jax.sph.state import Model, Params, State
 
 __all__ = [
+    "Interrupted",
+    "interrupts",
     "SimulationError",
     "capacity_limits",
     "SPEED_LIMIT_OVER_CL",
@@ -162,38 +166,6 @@ def _vwith_capacity(model: Model, state: State) -> State:
     nbrs = _vrebuild(model, state.X0, state.u)
     nbrs = dataclasses.replace(nbrs, n_builds=state.nbrs.n_builds + 1)
     return state.replace(nbrs=nbrs)
-
-
-class Progress:
-    """A one-line text progress bar with ETA on stderr (silent when disabled)."""
-
-    def __init__(self, total: int, label: str = "run", enabled: bool = True):
-        self.total, self.label, self.enabled = total, label, enabled
-        self.t0 = time.perf_counter()
-        self.open = False
-
-    def update(self, done: int, extra: str = "") -> None:
-        if not self.enabled:
-            return
-        frac = done / max(self.total, 1)
-        el = time.perf_counter() - self.t0
-        eta = el / frac - el if frac > 0 else float("nan")
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(
-            f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}%  {el:6.1f}s elapsed  "
-            f"ETA {eta:6.1f}s {extra}"
-        )
-        self.open = done < self.total
-        if not self.open:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        """End an unfinished bar's line (so a following message starts on its own line)."""
-        if self.enabled and self.open:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-            self.open = False
 
 
 def _first_bad(state: State) -> tuple[int, str]:
@@ -353,28 +325,31 @@ def chunk_loop(
         return bool(np.any(np.atleast_1d(np.asarray(s.nbrs.overflow, bool)) & alive))
 
     done = retries = tries = 0
-    while overflowing(state):
-        model = grow(model, state, state, tries)
-        state, tries = stepper.rebuild(model, state), tries + 1
-    while done < n_steps and alive.any():
-        n = min(chunk_steps, n_steps - done)
-        new_state, rec = stepper.advance(model, params, state, n)
-        if overflowing(new_state):
-            model = grow(model, state, new_state, tries)
-            state = stepper.rebuild(model, state)
-            retries, tries = retries + 1, tries + 1
-            continue
-        tries = 0
-        rec = jax.tree_util.tree_map(np.asarray, rec)
-        for i in np.nonzero(alive)[0]:
-            bad = _guard_failure(model, take(params, i), take(state, i), take(new_state, i),
-                                 take(rec, i))
-            if bad is not None:
-                stop(i, *bad, model, take(state, i))
-        state = stepper.keep(alive, new_state, state)
-        if on_chunk is not None:
-            on_chunk(model, state, rec, done)
-        done += n
+    with interrupts() as pending:
+        while overflowing(state):
+            model = grow(model, state, state, tries)
+            state, tries = stepper.rebuild(model, state), tries + 1
+        while done < n_steps and alive.any():
+            n = min(chunk_steps, n_steps - done)
+            new_state, rec = stepper.advance(model, params, state, n)
+            if overflowing(new_state):
+                model = grow(model, state, new_state, tries)
+                state = stepper.rebuild(model, state)
+                retries, tries = retries + 1, tries + 1
+                continue
+            tries = 0
+            rec = jax.tree_util.tree_map(np.asarray, rec)
+            for i in np.nonzero(alive)[0]:
+                bad = _guard_failure(model, take(params, i), take(state, i), take(new_state, i),
+                                     take(rec, i))
+                if bad is not None:
+                    stop(i, *bad, model, take(state, i))
+            state = stepper.keep(alive, new_state, state)
+            if on_chunk is not None:
+                on_chunk(model, state, rec, done)
+            done += n
+            if pending["signal"] is not None:
+                raise Interrupted(f"signal {pending['signal']}")
     return model, state, done, retries
 
 

@@ -20,8 +20,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import signal
-import threading
 import time
 from pathlib import Path
 
@@ -31,7 +29,8 @@ from rocksph_jax import io
 from rocksph_jax.case import config
 from rocksph_jax.report import figures as plotting
 from rocksph_jax.report.metrics import curve_summary
-from rocksph_jax.run import chunks, records
+from rocksph_jax.run import chunks, records, signals
+from rocksph_jax.run.signals import Interrupted
 from rocksph_jax.sph.integrate import initial_state
 
 __all__ = [
@@ -46,15 +45,6 @@ __all__ = [
 ]
 
 
-class Interrupted(RuntimeError):
-    """SIGINT / SIGTERM during a run; the run file holds everything done before it.
-    `run_file` and `step` (the last completed step saved there) are set once it is saved."""
-
-    def __init__(self, message: str, *, run_file: Path | None = None, step: int | None = None):
-        super().__init__(message)
-        self.run_file, self.step = run_file, step
-
-
 @dataclasses.dataclass
 class RunSummary:
     out_dir: Path
@@ -67,27 +57,8 @@ class RunSummary:
     n_steps_before: int = 0  # steps already done (a resumed run)
 
 
-def _interrupt_handler(pending: dict):
-    """SIGTERM / SIGINT handler: the first signal is noted and the run stops at the end of the
-    chunk in flight (`on_chunk` raises), with that chunk saved; a second one stops at once.
-    Raising from the handler itself is not safe: a signal that lands in a weakref or __del__
-    callback has its exception swallowed by Python, and the run would go on."""
-
-    def handler(signum, frame):  # noqa: ARG001
-        if pending.get("signal") is not None:
-            raise Interrupted(f"signal {signum} (second)")
-        pending["signal"] = signum
-
-    return handler
-
-
-def _defer_signal(signum, frame):  # noqa: ARG001
-    """While the interrupted run's file is being saved: ignore a second Ctrl-C / SIGTERM."""
-
-
 SAVE_EVERY_S = 30.0  # the run file is rewritten at most this often (and on stop / failure)
 SAVE_EVERY_ENV = "ROCKSPH_SAVE_EVERY_S"  # environment override of SAVE_EVERY_S (seconds)
-_SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
 
 def save_interval(save_every_s: float | None = None) -> float:
@@ -137,8 +108,6 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
         if snap_every and int(st.step) % snap_every < setup.chunk_steps:
             snapshots = (*snapshots, records.snapshot_of(st, setup.params))
         collected["done"] = ((*recs, rec), model, st, snapshots)
-        if pending["signal"] is not None:
-            raise Interrupted(f"signal {pending['signal']}")
         if time.time() - collected["saved"] >= save_every:
             save(*collected["done"])
 
@@ -146,38 +115,33 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
         recs, _, _, snapshots = collected["done"]
         save(recs, model, st, (*snapshots, records.snapshot_of(st, setup.params)), csv=True)
 
-    main = threading.current_thread() is threading.main_thread()  # signals: main thread only
-    pending: dict = {"signal": None}
-    handler = _interrupt_handler(pending)
-    old = {s: signal.signal(s, handler) for s in _SIGNALS} if main else {}
-    try:
-        out = chunks.run_chunked(
-            setup.model,
-            setup.params,
-            state,
-            n_steps,
-            chunk_steps=setup.chunk_steps,
-            progress=progress,
-            label=setup.case["meta"]["name"],
-            on_chunk=on_chunk,
-            on_failure=on_failure,
-        )
-        curve = curve_so_far(out.model, collected["done"][0])
-        snapshots = list(collected["done"][3])
-        if not snapshots or snapshots[-1]["step"] != int(out.state.step):
-            snapshots.append(records.snapshot_of(out.state, setup.params))
-        records.write_run_files(out_dir, meta, curve, snapshots, out.model, out.state)
-    except (Interrupted, KeyboardInterrupt) as err:
-        for s in old:
-            signal.signal(s, _defer_signal)
-        save(*collected["done"], csv=True)
-        step = int(collected["done"][2].step)
-        why = str(err) or "keyboard interrupt"
-        raise Interrupted(f"{why} at step {step} of {setup.n_steps}; {run_file} holds the run "
-                          f"up to step {step}", run_file=run_file, step=step) from err
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+    # SIGINT / SIGTERM: the chunk loop stops at the end of the chunk in flight (`Interrupted`);
+    # the run file is then saved with a second signal ignored, and the handlers restored
+    with signals.interrupts():
+        try:
+            out = chunks.run_chunked(
+                setup.model,
+                setup.params,
+                state,
+                n_steps,
+                chunk_steps=setup.chunk_steps,
+                progress=progress,
+                label=setup.case["meta"]["name"],
+                on_chunk=on_chunk,
+                on_failure=on_failure,
+            )
+            curve = curve_so_far(out.model, collected["done"][0])
+            snapshots = list(collected["done"][3])
+            if not snapshots or snapshots[-1]["step"] != int(out.state.step):
+                snapshots.append(records.snapshot_of(out.state, setup.params))
+            records.write_run_files(out_dir, meta, curve, snapshots, out.model, out.state)
+        except (Interrupted, KeyboardInterrupt) as err:
+            signals.defer_signals()
+            save(*collected["done"], csv=True)
+            step = int(collected["done"][2].step)
+            why = str(err) or "keyboard interrupt"
+            raise Interrupted(f"{why} at step {step} of {setup.n_steps}; {run_file} holds the "
+                              f"run up to step {step}", run_file=run_file, step=step) from err
     onset = _damage_onset_strain(snapshots, curve)
     files = [run_file, csv_file, out_dir / "case.toml"]
     if figures:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from rocksph_jax import io
 from rocksph_jax.case import config
-from rocksph_jax.run import batch, chunks, records
+from rocksph_jax.run import batch, records, signals
 from rocksph_jax.studies.spec import Point, Study, study_to_toml
 from rocksph_jax.studies.summary import StudyResult, collect, collect_rows, stored_row, summarise
 
@@ -84,7 +84,7 @@ def run_study(
     setups = build_points(study, todo)
     groups = [[todo[j] for j in g] for g in batch.group_setups([setups[i] for i in todo])]
     total = sum(setups[i].n_steps for i in todo)
-    bar = chunks.Progress(total, f"study {study.name}", progress and total > 0)
+    bar = signals.Progress(total, f"study {study.name}", progress and total > 0)
     done = [0]
 
     def tick(n: int) -> None:
