@@ -13,7 +13,7 @@ weibull_log10_k 0 / 100, weibull_m 0.5 / 100, platen friction 0 / 1, platen spee
 
 Columns of a row:
   finished    the run reached its final strain (no guard fired)
-  nan         a non-finite value appeared (the runner's NaN guard, or the records' finite flag)
+  nan         a non-finite value appeared (the chunk loop's NaN guard, or the records' finite flag)
   guard       the runtime guard that stopped the run, if any (non-finite, speed, domain, capacity)
   peak_MPa    peak axial stress of the curve
   energy      max kinetic energy / external work after the platen ramp (quasi-static check)

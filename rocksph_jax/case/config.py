@@ -300,8 +300,8 @@ def specimen_from_case(case: Mapping[str, Any]) -> Specimen:
 
 # Headroom of the automatic neighbour capacity over the square lattice's count: compression and
 # crushing crowd particles a little; more than that is caught by the overflow flag and the
-# runner's retry with a grown capacity (runner.grow_capacity), never dropped. The pair passes
-# cost in proportion to K, so the headroom is a speed setting (docs/performance.md).
+# chunk loop's retry with a grown capacity (run.chunks.grow_capacity), never dropped. The pair
+# passes cost in proportion to K, so the headroom is a speed setting (docs/performance.md).
 NEIGHBOUR_HEADROOM = 1.25
 
 

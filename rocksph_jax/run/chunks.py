@@ -134,7 +134,7 @@ def _grown(model: Model, max_count: int, max_cell_count: int, outside_m: float,
 
 
 def capacity_limits(model: Model) -> tuple[int, int]:
-    """(neighbour, cell) capacities beyond which the runner gives up: `MAX_CAPACITY_FACTOR` x
+    """(neighbour, cell) capacities beyond which the chunk loop gives up: `MAX_CAPACITY_FACTOR` x
     the lattice count within the list radius (2h + skin) and within one cell (side = radius),
     or the model's own capacities if they are larger. A solid never packs that densely."""
     r = model.cutoff_m / model.dx_m
