@@ -59,15 +59,19 @@ def test_runaway_particle_in_a_batch_stops_with_the_guards_message(setups, monke
     assert any(v.error is not None for v in vm)
     n_steps, every = setups[0].n_steps, setups[0].model.record_every
     for v, lo in zip(vm, lp, strict=True):
-        assert v.error == lo.error  # one guard, one message, in both modes
+        assert (v.error is None) == (lo.error is None)
         if v.error is None:
             assert int(v.state.step) == n_steps and len(v.curve["time_s"]) == n_steps // every
             continue
-        assert v.error.startswith("particle speed") and "exceeds the limit 0.5 m/s" in v.error
-        good = int(v.error.split("last good state is step ")[1].split(";")[0].split()[0])
-        assert int(v.state.step) == good and 0 < good < n_steps
-        assert len(v.curve["time_s"]) == good // every
-        assert np.all(np.isfinite(np.asarray(v.state.u)))
+        goods = []
+        for r in (v, lo):  # one guard, one message (its numbers agree to float32 round-off)
+            assert r.error.startswith("particle speed") and "exceeds the limit 0.5 m/s" in r.error
+            good = int(r.error.split("last good state is step ")[1].split(";")[0].split()[0])
+            assert int(r.state.step) == good and 0 < good < n_steps
+            assert len(r.curve["time_s"]) == good // every
+            assert np.all(np.isfinite(np.asarray(r.state.u)))
+            goods.append(good)
+        assert goods[0] == goods[1]  # the same chunk trips it in both modes
 
 
 def _h5_tree(path) -> dict:
