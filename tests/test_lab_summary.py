@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rocksph_jax import analysis
+from rocksph_jax.report import metrics as analysis
 
 E_MPA, R = 10e3, 1.0 / 3.0  # plane-strain modulus; lateral ratio nu / (1 - nu) for nu = 0.25
 UCS, S_CI, S_CD, RESID = 100.0, 65.0, 85.0, 30.0
@@ -58,7 +58,7 @@ def test_volumetric_strain_is_plane_strain_sum():
 
 
 def test_lab_figure_is_written(tmp_path):
-    from rocksph_jax import plotting
+    from rocksph_jax.report import figures as plotting
 
     c = _curve()
     path = plotting.plot_lab(c, tmp_path / "lab.png",
