@@ -19,14 +19,39 @@ output boundary (curves compression positive).
 
 __version__ = "0.1.0"
 
-from rocksph_jax.case.config import Setup, build, case_to_toml, load_case
-from rocksph_jax.case.scenes import Flaw, Specimen, make_particles
-from rocksph_jax.run.chunks import SimulationError, run_chunked
-from rocksph_jax.run.records import record_to_curve
-from rocksph_jax.sph.integrate import Record, initial_state, simulate, step
-from rocksph_jax.sph.materials.point import material_point, uniaxial_plane_strain_point
-from rocksph_jax.sph.neighbours import NeighbourList
-from rocksph_jax.sph.state import Model, Params, State
+# The public names, imported on first use (PEP 562): `import rocksph_jax` and the command
+# line's start-up (`rocksph --help`, `--version`) load no JAX; the command line sets JAX's
+# logging before JAX loads.
+_PUBLIC: dict[str, str] = {
+    "Setup": "rocksph_jax.case.config", "build": "rocksph_jax.case.config",
+    "case_to_toml": "rocksph_jax.case.config", "load_case": "rocksph_jax.case.config",
+    "Flaw": "rocksph_jax.case.scenes", "Specimen": "rocksph_jax.case.scenes",
+    "make_particles": "rocksph_jax.case.scenes",
+    "SimulationError": "rocksph_jax.run.chunks", "run_chunked": "rocksph_jax.run.chunks",
+    "record_to_curve": "rocksph_jax.run.records",
+    "Record": "rocksph_jax.sph.integrate", "initial_state": "rocksph_jax.sph.integrate",
+    "simulate": "rocksph_jax.sph.integrate", "step": "rocksph_jax.sph.integrate",
+    "material_point": "rocksph_jax.sph.materials.point",
+    "uniaxial_plane_strain_point": "rocksph_jax.sph.materials.point",
+    "NeighbourList": "rocksph_jax.sph.neighbours",
+    "Model": "rocksph_jax.sph.state", "Params": "rocksph_jax.sph.state",
+    "State": "rocksph_jax.sph.state",
+}
+
+
+def __getattr__(name: str):
+    if name in _PUBLIC:
+        import importlib
+
+        value = getattr(importlib.import_module(_PUBLIC[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'rocksph_jax' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_PUBLIC))
+
 
 __all__ = [
     "__version__",

@@ -87,9 +87,19 @@ def _print_summary(res) -> None:
     )
     if "crack_initiation_stress_MPa" in s:
         print(
-            f"first failed particle by strain {s['crack_initiation_strain']:.5f} "
-            f"(stress {s['crack_initiation_stress_MPa']:.2f} MPa)"
+            f"first failed particle ({s.get('first_failure_mode')}) by strain "
+            f"{s['crack_initiation_strain']:.5f} (stress {s['crack_initiation_stress_MPa']:.2f} "
+            "MPa)"
         )
+
+    def mpa(k: str) -> str:
+        return "-" if s.get(k) is None else f"{s[k]:.2f} MPa"
+
+    if "ucs_MPa" in s:
+        print(f"UCS {mpa('ucs_MPa')}, sigma_ci {mpa('crack_initiation_MPa')}, sigma_cd "
+              f"{mpa('crack_damage_MPa')}, residual {mpa('residual_strength_MPa')}; E50 "
+              f"tangent {s['tangent_modulus_50_GPa']:.3f} GPa, Poisson's ratio (plane strain) "
+              f"{s['poisson_ratio_50']:.3f}; all in summary.json")
     print(f"outputs in {res.out_dir}/: " + ", ".join(p.name for p in res.files))
 
 
@@ -233,10 +243,13 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from rocksph_jax import compile_cache
+
+    words = sys.argv[1:] if argv is None else argv
+    if "--no-compile-cache" not in words:
+        compile_cache.quiet_xla_logs()  # before JAX loads (the subcommand parsers load it)
     args = _parser().parse_args(argv)
     if not args.no_compile_cache:
-        from rocksph_jax import compile_cache
-
         compile_cache.enable()
     from rocksph_jax.run.chunks import SimulationError
     from rocksph_jax.run.signals import Interrupted

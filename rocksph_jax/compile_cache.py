@@ -20,7 +20,7 @@ import os
 import platform
 from pathlib import Path
 
-__all__ = ["cache_dir", "enable", "host_fingerprint"]
+__all__ = ["cache_dir", "enable", "host_fingerprint", "quiet_xla_logs"]
 
 _OFF = {"0", "off", "false", "no"}
 
@@ -69,3 +69,19 @@ def enable(directory: str | Path | None = None) -> Path | None:
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return target
+
+
+def quiet_xla_logs() -> bool:
+    """Hide XLA's C++ log lines below FATAL (TF_CPP_MIN_LOG_LEVEL=3) unless the user set the
+    level. With the cache on, jaxlib 0.10 logs one ERROR line per loaded program that its
+    tuning flags (+prefer-no-gather, +prefer-no-scatter) are "not supported on the host"; they
+    are not instruction-set features, and the cache folder is already per host
+    (`host_fingerprint`). Only effective before JAX is imported; returns whether it was."""
+    import sys
+
+    if "TF_CPP_MIN_LOG_LEVEL" in os.environ:
+        return False
+    if "jax" in sys.modules or "jaxlib" in sys.modules:
+        return False
+    os.environ["TF_CPP_MIN_LOG_LEVEL"] = "3"
+    return True

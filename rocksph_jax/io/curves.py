@@ -34,7 +34,10 @@ MAX_CURVE_STRESS_MPA = 5000.0  # no rock carries 5 GPa in uniaxial compression: 
 CURVE_COLUMNS: tuple[str, ...] = (
     "axial_strain", "axial_stress_MPa", "lateral_strain", "time_s",
     "top_force_N_per_m", "bottom_force_N_per_m", "kinetic_energy", "external_work",
+    "tensile_failed", "shear_failed",
 )
+# Columns that run files written before they existed lack (read back as NaN: unknown).
+LATER_COLUMNS: tuple[str, ...] = ("tensile_failed", "shear_failed")
 CURVE_UNITS: dict[str, str] = {
     "axial_strain": "1 (fraction; platen displacement / initial height; compression positive)",
     "axial_stress_MPa": "MPa (top platen reaction / specimen width; compression positive)",
@@ -44,6 +47,9 @@ CURVE_UNITS: dict[str, str] = {
     "bottom_force_N_per_m": "N/m (per metre thickness; compression positive)",
     "kinetic_energy": "J/m (per metre thickness)",
     "external_work": "J/m (work done by the platens, per metre thickness)",
+    "tensile_failed": "count (particles that failed in tension first; crack initiation = the "
+                      "first nonzero row)",
+    "shear_failed": "count (particles that failed in shear first)",
 }
 META_KEYS = ("version", "jax_version", "dtype", "case", "params")
 # Units of the Params fields that the suffix rule cannot tell (e.g. `weibull_m` is not metres).

@@ -47,6 +47,7 @@ import numpy as np
 from rocksph_jax.io.curves import (
     CURVE_COLUMNS,
     CURVE_UNITS,
+    LATER_COLUMNS,
     param_unit,
     validate_curve,
     validate_meta,
@@ -345,7 +346,9 @@ def read_run(path: str | os.PathLike) -> dict[str, Any]:
         prov = {k: _decode(v) for k, v in f["provenance"].attrs.items()}
         params = {k: float(ds[()]) for k, ds in f["params"].items()}
         case = tomllib.loads(_decode(f["config"].attrs["case_toml"]))
-        curve = {c: f["curve"][c][()] for c in CURVE_COLUMNS}
+        n = len(f["curve"][CURVE_COLUMNS[0]])
+        curve = {c: f["curve"][c][()] if c in f["curve"] or c not in LATER_COLUMNS
+                 else np.full(n, np.nan) for c in CURVE_COLUMNS}
         snaps = []
         for key in sorted(f["snapshots"]):
             g = f["snapshots"][key]

@@ -334,10 +334,10 @@ def plot_run(
 ) -> list[Path]:
     """Redraw every figure of a `read_run` result into `out_dir`; returns the paths.
 
-    stress_strain.png, quasi_static.png, and for the last snapshot damage_by_mode.png,
-    damage.png, von_mises.png, table2.png; crack_growth.gif when there are >= 2 snapshots.
-    Title from `case['meta']['name']`, particle spacing from `case['specimen']['dx_mm']` when
-    present (else estimated from the particles).
+    stress_strain.png, quasi_static.png, ucs_test.png (`plot_lab`), and for the last snapshot
+    damage_by_mode.png, damage.png, von_mises.png, table2.png; crack_growth.gif when there are
+    >= 2 snapshots. Title from `case['meta']['name']`, particle spacing from
+    `case['specimen']['dx_mm']` when present (else estimated from the particles).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -350,6 +350,7 @@ def plot_run(
         written.append(plot_curve(curve, out / "stress_strain.png", experimental,
                                   title=str(name) if name else None))
         written.append(plot_diagnostics(curve, out / "quasi_static.png"))
+        written.append(plot_lab(curve, out / "ucs_test.png", title=str(name) if name else None))
     if snaps:
         last = snaps[-1]
         dx = float(dx_mm) * 1e-3 if dx_mm else estimate_dx(snaps[0])

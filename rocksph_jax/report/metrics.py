@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-__all__ = ["LAB_KEYS", "curve_summary", "lab_summary", "modulus_gpa", "volumetric_strain"]
+__all__ = ["LAB_KEYS", "curve_summary", "first_failure", "lab_summary", "modulus_gpa",
+           "run_summary", "volumetric_strain"]
 
 
 def modulus_gpa(
@@ -30,8 +32,9 @@ def curve_summary(
 ) -> dict[str, float]:
     """Peak stress (MPa), strain at peak, pre-peak modulus (GPa), residual stress at the end
     (MPa), stress drop after the peak (fraction of the peak), largest kinetic / external work
-    before the peak, and (if given the strain where damage first appeared) the crack
-    initiation stress (MPa) read off the curve at that strain."""
+    before the peak, and the crack initiation stress (MPa) read off the curve at the strain
+    where damage first appeared (`damage_onset_strain`, default: the curve's failure counts,
+    `first_failure`)."""
     e = np.asarray(curve["axial_strain"], float)
     s = np.asarray(curve["axial_stress_MPa"], float)
     ipk = int(np.argmax(s))
@@ -48,6 +51,8 @@ def curve_summary(
         "stress_drop_fraction": float((s[ipk] - s[ipk:].min()) / s[ipk]) if s[ipk] > 0 else 0.0,
         "max_ke_over_work_pre_peak": ke_ratio,
     }
+    if damage_onset_strain is None and (ff := first_failure(curve)) is not None:
+        damage_onset_strain = ff["strain"]
     if damage_onset_strain is not None and np.isfinite(damage_onset_strain):
         out["crack_initiation_stress_MPa"] = float(np.interp(damage_onset_strain, e, s))
         out["crack_initiation_strain"] = float(damage_onset_strain)
@@ -75,6 +80,24 @@ def volumetric_strain(curve: Mapping[str, np.ndarray]) -> np.ndarray:
     return np.asarray(curve["axial_strain"], float) + np.asarray(curve["lateral_strain"], float)
 
 
+def first_failure(curve: Mapping[str, np.ndarray]) -> dict[str, float | str] | None:
+    """The first recorded row with a failed particle (the curve's `tensile_failed` and
+    `shear_failed` counts): its axial strain and stress (MPa) and the mode that failed first
+    ("tensile", "shear" or "both" within one record interval); None if nothing failed or the
+    curve has no counts (older run files: NaN)."""
+    if "tensile_failed" not in curve or "shear_failed" not in curve:
+        return None
+    nt = np.nan_to_num(np.asarray(curve["tensile_failed"], float))
+    ns = np.nan_to_num(np.asarray(curve["shear_failed"], float))
+    hit = np.nonzero(nt + ns > 0)[0]
+    if not hit.size:
+        return None
+    i = int(hit[0])
+    mode = "both" if nt[i] > 0 and ns[i] > 0 else ("tensile" if nt[i] > 0 else "shear")
+    return {"strain": float(curve["axial_strain"][i]),
+            "stress_MPa": float(curve["axial_stress_MPa"][i]), "mode": mode}
+
+
 def lab_summary(
     curve: Mapping[str, np.ndarray], *, first_failure_strain: float | None = None,
     band: tuple[float, float] = (0.4, 0.6),
@@ -88,8 +111,9 @@ def lab_summary(
     - `lateral_ratio_50`: -d eps_lateral / d eps_axial over the same band. In plane strain
       (eps_zz = 0) it is nu / (1 - nu), so `poisson_ratio_50` = ratio / (1 + ratio).
     - `crack_initiation_MPa` (sigma_ci): the stress at `first_failure_strain`, the strain at
-      which the run's first particle failed (the simulation sees crack initiation directly;
-      None when not given or never reached).
+      which the run's first particle failed (the simulation sees crack initiation directly);
+      by default read from the curve's failure counts (`first_failure`, to one record
+      interval); None when nothing failed.
     - `crack_damage_MPa` (sigma_cd): the stress at the volumetric strain reversal (the maximum
       of `volumetric_strain` on the pre-peak branch); None when eps_v still rises at the peak.
     - `residual_strength_MPa`: mean stress over the last 10 % of the strain range after the
@@ -99,6 +123,8 @@ def lab_summary(
     e = np.asarray(curve["axial_strain"], float)
     s = np.asarray(curve["axial_stress_MPa"], float)
     lat = np.asarray(curve["lateral_strain"], float)
+    if first_failure_strain is None and (ff := first_failure(curve)) is not None:
+        first_failure_strain = ff["strain"]
     ipk = int(np.argmax(s))
     ucs = float(s[ipk])
     pre = np.arange(e.size) <= ipk
@@ -134,3 +160,29 @@ def lab_summary(
             j = int(drop[0])
             out["post_peak_modulus_GPa"] = float((s[j] - ucs) / (e[j] - e[ipk]) / 1e3)
     return out
+
+
+def run_summary(curve: Mapping[str, np.ndarray],
+                snapshots: Sequence[Mapping[str, Any]] = ()) -> dict[str, Any]:
+    """Everything `summary.json` holds: `lab_summary` (UCS-test numbers), `curve_summary`'s
+    extra checks, and the first failure: strain, stress and mode from the curve's counts (to
+    one record interval); `first_failure_where_mm`, the centroid (x, y in mm) and count of the
+    failed particles in the first snapshot that has any (to one snapshot interval)."""
+    out: dict[str, Any] = dict(lab_summary(curve))
+    extra = curve_summary(curve)
+    for k in ("modulus_GPa", "final_stress_MPa", "stress_drop_fraction",
+              "max_ke_over_work_pre_peak"):
+        out[k] = extra[k]
+    ff = first_failure(curve)
+    out["first_failure_mode"] = None if ff is None else ff["mode"]
+    out["first_failure_where_mm"] = None
+    for sn in snapshots:
+        failed = np.asarray(sn["fail_mode"]) > 0
+        if failed.any():
+            xy = np.asarray(sn["positions"], float)[failed].mean(axis=0) * 1e3
+            out["first_failure_where_mm"] = {"x": float(xy[0]), "y": float(xy[1]),
+                                             "n_failed": int(failed.sum()),
+                                             "snapshot_step": int(sn["step"])}
+            break
+    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+            for k, v in out.items()}

@@ -23,12 +23,10 @@ import os
 import time
 from pathlib import Path
 
-import numpy as np
-
 from rocksph_jax import io
 from rocksph_jax.case import config
 from rocksph_jax.report import figures as plotting
-from rocksph_jax.report.metrics import curve_summary
+from rocksph_jax.report.metrics import curve_summary, run_summary
 from rocksph_jax.run import chunks, records, signals
 from rocksph_jax.run.signals import Interrupted
 from rocksph_jax.sph.integrate import initial_state
@@ -142,13 +140,12 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
             why = str(err) or "keyboard interrupt"
             raise Interrupted(f"{why} at step {step} of {setup.n_steps}; {run_file} holds the "
                               f"run up to step {step}", run_file=run_file, step=step) from err
-    onset = _damage_onset_strain(snapshots, curve)
-    files = [run_file, csv_file, out_dir / "case.toml"]
+    files = [run_file, csv_file, out_dir / "case.toml", out_dir / "summary.json"]
     if figures:
         files += plotting.plot_run(io.read_run(run_file), out_dir)
     return RunSummary(
         out_dir,
-        curve_summary(curve, damage_onset_strain=onset),
+        {**curve_summary(curve), **run_summary(curve, snapshots)},
         curve,
         out.wall_s,
         state.n,
@@ -157,13 +154,6 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
         steps_before,
     )
 
-
-def _damage_onset_strain(snapshots, curve) -> float | None:
-    """Strain of the first snapshot with a failed particle (an upper bound on initiation)."""
-    for sn in snapshots:
-        if np.any(sn["fail_mode"] > 0):
-            return float(np.interp(sn["time_s"], curve["time_s"], curve["axial_strain"]))
-    return None
 
 
 def run_case(

@@ -13,6 +13,7 @@ I/O convention, compression positive, stress in MPa, strains as fractions
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,7 @@ import numpy as np
 
 from rocksph_jax import __version__, io
 from rocksph_jax.case import config
+from rocksph_jax.report.metrics import run_summary
 from rocksph_jax.sph.integrate import Record
 from rocksph_jax.sph.materials.mixed import weaken
 from rocksph_jax.sph.state import Model, Params, State
@@ -54,6 +56,8 @@ def record_to_curve(model: Model, rec: Record) -> dict[str, np.ndarray]:
         "bottom_force_N_per_m": f64(r.bottom_force_n_m),
         "kinetic_energy": f64(r.kinetic_energy_j_m),
         "external_work": f64(r.external_work_j_m),
+        "tensile_failed": f64(r.tensile_failed),
+        "shear_failed": f64(r.shear_failed),
     }
 
 
@@ -166,4 +170,16 @@ def write_run_files(out_dir: str | Path, meta: Mapping[str, Any], curve: Mapping
                               restart_data(model, state)))
     if csv:
         files.append(io.write_curve_csv(out / "stress_strain.csv", curve, meta))
+        files.append(write_summary(out / "summary.json", curve, snapshots))
     return files
+
+
+def write_summary(path: str | Path, curve: Mapping[str, Any],
+                  snapshots: Sequence[Mapping[str, Any]] = ()) -> Path:
+    """`summary.json`: `report.metrics.run_summary` of the curve (units in the key names;
+    null where an event did not happen), atomically."""
+    path = Path(path)
+    with io.atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(run_summary(curve, snapshots), indent=1) + "\n",
+                       encoding="utf-8")
+    return path

@@ -34,7 +34,7 @@ import numpy as np
 from rocksph_jax.sph import contact, neighbours, physics
 from rocksph_jax.sph.loading import platen_displacement, platen_velocity
 from rocksph_jax.sph.materials.mixed import constitutive_update
-from rocksph_jax.sph.state import FAIL_NONE, Model, Params, State
+from rocksph_jax.sph.state import FAIL_NONE, FAIL_SHEAR, FAIL_TENSILE, Model, Params, State
 
 __all__ = ["Record", "step", "simulate", "initial_state", "cell_grid", "rebuild_neighbours"]
 
@@ -54,6 +54,8 @@ class Record:
     kinetic_energy_j_m: jax.Array
     external_work_j_m: jax.Array
     max_speed_m_s: jax.Array
+    tensile_failed: jax.Array  # int32: particles failed in tension first (fail_mode 1)
+    shear_failed: jax.Array  # int32: particles failed in shear first (fail_mode 2)
     finite: jax.Array  # bool: every carried float finite at the record
 
 
@@ -170,6 +172,8 @@ def _record(model: Model, params: Params, state: State, sums) -> Record:
         kinetic_energy_j_m=0.5 * jnp.sum(state.mass_kg_m * v2),
         external_work_j_m=state.work_j_m,
         max_speed_m_s=jnp.sqrt(jnp.max(v2)),
+        tensile_failed=jnp.sum(state.fail_mode == FAIL_TENSILE, dtype=jnp.int32),
+        shear_failed=jnp.sum(state.fail_mode == FAIL_SHEAR, dtype=jnp.int32),
         finite=finite,
     )
 
