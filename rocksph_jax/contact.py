@@ -3,13 +3,17 @@
 Bottom platen: the plane y = 0, fixed. Top platen: the plane y = H - d(t), d the downward
 platen displacement (`loading.platen_displacement`). A particle's gap to a plane is measured from
 its centre minus the stand-off d0 = dx/2; penetration delta = max(0, -gap) (smooth twin: softplus
-in units of dx). Normal force (1 - chi) 2 m delta / dt^2 along the plane normal. Friction opposes
-the tangential slip velocity v_t (the platens do not move sideways):
+in units of dx). Normal force (1 - chi) 2 m delta / dt^2 along the plane normal. Friction acts on
+the tangential slip velocity v_t of the particle relative to the platen (the platens do not move
+sideways, so v_t = v_x) and on the other tangential forces f_o on it (internal and mirror):
 
-    f_t = -min(mu |f_n|, m |v_t| / dt) * tanh(v_t / v_eps)
+    f_stick = -(m v_t / dt + f_o)            the force that stops the slip over this step
+    f_t = clip(f_stick, -mu |f_n|, mu |f_n|)
 
-Coulomb with a stick limit (a force that would reverse the slip in one step is capped), with the
-direction the paper's eq. 27 leaves out. Forces per unit thickness (N/m); masses kg/m.
+Coulomb's law in its explicit return-mapping form: the particle sticks while the force needed to
+stop it is below mu |f_n|, and slides with |f_t| = mu |f_n| otherwise, so the tangential impulse
+of a step is bounded by mu |f_n| dt whatever dt (docs/platens.md). The paper's eq. 27 gives the
+magnitude and leaves out the direction. Forces per unit thickness (N/m); masses kg/m.
 
 Mirror (ghost) boundary (`Model.platen_boundary = "ghost"`, the default; docs/platens.md). A
 particle near a platen has a one-sided kernel: with the penalty alone the rows in contact carry
@@ -79,11 +83,26 @@ def _penetration(gap: jax.Array, dx: float, sharpness: float | None) -> jax.Arra
 
 
 def _friction(
-    fn: jax.Array, vt: jax.Array, mass: jax.Array, mu: jax.Array, dt: jax.Array, model: Model
+    fn: jax.Array,
+    vt: jax.Array,
+    f_other: jax.Array,
+    mass: jax.Array,
+    mu: jax.Array,
+    dt: jax.Array,
+    model: Model,
 ) -> jax.Array:
-    stick = mass * jnp.abs(vt) / dt
-    mag = smooth.minimum_nonneg(mu * fn, stick, model.sharpness)
-    return -mag * jnp.tanh(vt / model.friction_slip_velocity_m_s)
+    """Coulomb friction (N,) N/m: the stick force -(m v_t / dt + f_other), which brings the
+    half-step velocity of the next step to rest on the platen, clipped to mu fn (fn >= 0, N/m).
+    vt (N,) the slip velocity relative to the platen (m/s), f_other (N,) the other tangential
+    forces on the particle (N/m). Smooth twin: p-norm soft minimum of the magnitudes and a tanh
+    of the direction, in units of the force that stops `friction_slip_velocity_m_s` in a step."""
+    stick = -(mass * vt / dt + f_other)
+    bound = mu * fn
+    if model.sharpness is None:
+        return jnp.clip(stick, -bound, bound)
+    scale = mass * model.friction_slip_velocity_m_s / dt
+    mag = smooth.minimum_nonneg(bound, jnp.abs(stick), model.sharpness)
+    return mag * jnp.tanh(stick / scale)
 
 
 @jax.named_call
@@ -96,12 +115,15 @@ def platen_forces(
     time_s: jax.Array,
     ghost_force: jax.Array | None = None,
     ghost_top: jax.Array | None = None,
+    other_force: jax.Array | None = None,
 ) -> PlatenForces:
     """Contact forces of both platens on particles at `pos` (N, 2) with velocities `v` (N, 2).
 
     With the ghost boundary, `ghost_force` (N, 2) is the force of the mirror images on each
     particle (N/m) and `ghost_top` (N,) bool says which platen it belongs to: it is added to the
     penalty, counted in the reactions, and its compressive normal part carries the friction.
+    `other_force` (N, 2) the internal (non-platen) force on each particle (N/m), which the
+    stick force of the friction balances; None: zero (a check of the state's friction alone).
     """
     dt = params.dt_s
     d0 = model.standoff_m * (1.0 if ghost_force is None else GHOST_BACKSTOP)
@@ -124,10 +146,19 @@ def platen_forces(
     if model.friction:
         # the compressive normal force of each particle carries Coulomb friction
         scale = params.cohesion_pa * model.dx_m  # natural force scale (N/m) of the switch
-        press_bot = fn_bot + smooth.relu(gn_bot / scale, model.sharpness) * scale
-        press_top = fn_top + smooth.relu(gn_top / scale, model.sharpness) * scale
-        ft_bot = _friction(press_bot, v[:, 0], mass, params.platen_friction, dt, model)
-        ft_top = _friction(press_top, v[:, 0], mass, params.platen_friction, dt, model)
+        # (only where a mirror force acts: the smooth relu of a zero force is not zero)
+        press_bot = fn_bot + jnp.where(
+            gn_bot != 0, smooth.relu(gn_bot / scale, model.sharpness) * scale, 0.0)
+        press_top = fn_top + jnp.where(
+            gn_top != 0, smooth.relu(gn_top / scale, model.sharpness) * scale, 0.0)
+        f_other = fx if other_force is None else fx + other_force[:, 0]
+        # one stick force per particle (a particle touches one platen; the split between the
+        # two reactions follows the normal forces)
+        press = press_bot + press_top
+        ft = _friction(press, v[:, 0], f_other, mass, params.platen_friction, dt, model)
+        pressed = press > 0
+        share_top = jnp.where(pressed, press_top / jnp.where(pressed, press, 1.0), 0.0)
+        ft_top, ft_bot = ft * share_top, ft * (1.0 - share_top)
         fx = fx + ft_bot + ft_top
         top_t, bottom_t = top_t - jnp.sum(ft_top), bottom_t - jnp.sum(ft_bot)
     force = jnp.stack([fx, (fn_bot + gn_bot) - (fn_top + gn_top)], axis=-1)

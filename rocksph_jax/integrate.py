@@ -98,8 +98,11 @@ def _flag_ghost_overflow(nbrs: neighbours.NeighbourList, ghosts) -> neighbours.N
     return dataclasses.replace(nbrs, overflow=nbrs.overflow | ghosts.overflow)
 
 
-def _forces(model: Model, params: Params, state: State, pairs, v, sigma_eff, time_s, ghosts=None):
-    """Total acceleration (N, 2) and platen reactions at the state's positions."""
+def _forces(model: Model, params: Params, state: State, pairs, v, sigma_eff, time_s, ghosts=None,
+            drift=None):
+    """Total acceleration (N, 2) and platen reactions at the state's positions. `drift` (N, 2)
+    the XSPH correction of the next drift (m/s; None: zero): the platen friction stops the
+    particles' drift velocity v + drift, with which they move along the platen."""
     mass = state.mass_kg_m
     acc = physics.acceleration(model, params, pairs, v, state.rho, mass, sigma_eff)
     if not model.platens:
@@ -109,8 +112,10 @@ def _forces(model: Model, params: Params, state: State, pairs, v, sigma_eff, tim
     if ghosts is not None:
         acc_g = physics.ghost_acceleration(model, params, ghosts, v, state.rho, mass, sigma_eff)
         ghost_force, ghost_top = mass[:, None] * acc_g, ghosts.to_particles(ghosts.top)
+    slip = v if drift is None else v + drift
     pf = contact.platen_forces(
-        model, params, state.positions, v, mass, time_s, ghost_force, ghost_top
+        model, params, state.positions, slip, mass, time_s, ghost_force, ghost_top,
+        mass[:, None] * acc,
     )
     acc = acc + pf.force / mass[:, None]
     return acc, (pf.top_n, pf.bottom_n, pf.top_t)
@@ -137,13 +142,14 @@ def step(model: Model, params: Params, state: State):
         model, params, state.sigma, state.eps_p, state.damage_cbrt, state.fail_mode, grad_v, dt
     )
     state = state.replace(rho=rho, sigma=sigma, eps_p=eps_p, damage_cbrt=dcbrt, fail_mode=fail)
-    acc, reactions = _forces(model, params, state, pairs, v_half, sigma_eff, time_s, ghosts)
-    v = v_half + 0.5 * dt * acc
     xsph_dv = state.xsph_dv
     if model.xsph:
         xsph_dv = physics.xsph_correction(
             pairs, v_half, rho, state.mass_kg_m, params.xsph_eps, ghosts
         )
+    acc, reactions = _forces(model, params, state, pairs, v_half, sigma_eff, time_s, ghosts,
+                             xsph_dv if model.xsph else None)
+    v = v_half + 0.5 * dt * acc
     speed = platen_velocity(time_s, params.platen_speed_m_s, params.ramp_time_s)
     work = state.work_j_m + (reactions[0] * speed * dt if model.platens else 0.0)
     state = state.replace(v=v, acc=acc, xsph_dv=xsph_dv, work_j_m=work)
