@@ -370,6 +370,7 @@ def build(case: Mapping[str, Any]) -> Setup:
         damage=mod["damage"],
         friction=mod["friction"],
         artificial_stress=mod["artificial_stress"],
+        artificial_stress_where=mod["artificial_stress_where"],
         xsph=mod["xsph"],
         tension=mod["tension"],
         platen_boundary=mod["platen_boundary"],

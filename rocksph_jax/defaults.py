@@ -183,6 +183,14 @@ DEFAULTS: dict[str, dict[str, Key]] = {
         "damage": Key(True, "", "Grady-Kipp tensile damage (eqs. 23-25)."),
         "friction": Key(True, "", "Coulomb friction at the platens (eq. 27)."),
         "artificial_stress": Key(True, "", "Monaghan/Gray artificial stress: no tensile clumping."),
+        "artificial_stress_where": Key(
+            "tension",
+            "",
+            "'tension': only where the mean stress is tensile or the particle is damaged (full at "
+            "D = 0.5), so intact rock in compression is unbiased; 'all': every tensile principal "
+            "stress (Monaghan/Gray, the code before).",
+            choices=("tension", "all"),
+        ),
         "xsph": Key(True, "", "XSPH velocity smoothing (eq. 17, sign corrected)."),
         "tension": Key(
             "paper",

@@ -104,13 +104,18 @@ def _forces(model: Model, params: Params, state: State, pairs, v, sigma_eff, tim
     the XSPH correction of the next drift (m/s; None: zero): the platen friction stops the
     particles' drift velocity v + drift, with which they move along the platen."""
     mass = state.mass_kg_m
-    acc = physics.acceleration(model, params, pairs, v, state.rho, mass, sigma_eff)
+    as_w = None
+    if model.artificial_stress:
+        as_w = physics.artificial_stress_weight(model, params, sigma_eff, state.damage_cbrt)
+    acc = physics.acceleration(model, params, pairs, v, state.rho, mass, sigma_eff, as_w)
     if not model.platens:
         zero = jnp.zeros((), acc.dtype)
         return acc, (zero, zero, zero)
     ghost_force = ghost_top = None
     if ghosts is not None:
-        acc_g = physics.ghost_acceleration(model, params, ghosts, v, state.rho, mass, sigma_eff)
+        acc_g = physics.ghost_acceleration(
+            model, params, ghosts, v, state.rho, mass, sigma_eff, as_w
+        )
         ghost_force, ghost_top = mass[:, None] * acc_g, ghosts.to_particles(ghosts.top)
     slip = v if drift is None else v + drift
     pf = contact.platen_forces(

@@ -20,11 +20,11 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from rocksph_jax import kernels
+from rocksph_jax import kernels, smooth
 from rocksph_jax.contact import Ghosts
 from rocksph_jax.gather import materialise, take
 from rocksph_jax.neighbours import NeighbourList
-from rocksph_jax.state import XX, XY, YY, Model, Params
+from rocksph_jax.state import XX, XY, YY, ZZ, Model, Params
 
 __all__ = [
     "Pairs",
@@ -34,11 +34,13 @@ __all__ = [
     "acceleration",
     "xsph_correction",
     "artificial_stress_tensor",
+    "artificial_stress_weight",
     "ghost_acceleration",
 ]
 
 AV_ETA2 = 0.01  # eta^2 / h^2 in the viscosity denominator
 ART_STRESS_EXPONENT = 4
+AS_FULL_DAMAGE = 0.5  # damage at which the "tension" artificial stress acts in full (fail_mode 1)
 
 
 @jax.tree_util.register_dataclass
@@ -223,13 +225,39 @@ def _pair_force(model, params, s_i, s_j, R_i, R_j, w, gx, gy, vx, vy, rx, ry, r,
     return (sxx - pi_ij) * gx + sxy * gy, sxy * gx + (syy - pi_ij) * gy
 
 
-def _stress_terms(model: Model, params: Params, rho: jax.Array, sigma_eff: jax.Array):
-    """sigma/rho^2 and the artificial stress (N, 3) each, materialised once per particle."""
+def _stress_terms(model: Model, params: Params, rho: jax.Array, sigma_eff: jax.Array,
+                  as_weight: jax.Array | None = None):
+    """sigma/rho^2 and the artificial stress (N, 3) each, materialised once per particle; the
+    artificial stress times `as_weight` (N,) in [0, 1] where given (`artificial_stress_weight`)."""
     s_over = materialise(sigma_eff[:, :3] / (rho * rho)[:, None])
     R = None
     if model.artificial_stress:
-        R = materialise(artificial_stress_tensor(sigma_eff, rho, params.artificial_stress_eps))
+        eps = params.artificial_stress_eps
+        if as_weight is not None:
+            eps = eps * as_weight
+        R = materialise(artificial_stress_tensor(sigma_eff, rho, eps))
     return s_over, R
+
+
+def artificial_stress_weight(
+    model: Model, params: Params, sigma_eff: jax.Array, damage_cbrt: jax.Array
+) -> jax.Array | None:
+    """Where the artificial stress acts (N,) in [0, 1], or None (everywhere, the paper's form).
+
+    `Model.artificial_stress_where`: "all" (None); "tension" (default): the tensile instability
+    lives where particles are pulled apart, so the weight is 1 where the mean stress
+    I1 = s_xx + s_yy + s_zz of the weakened stress sigma_eff (N, 4) Pa is tensile, and ramps in
+    with the Grady-Kipp damage D = damage_cbrt^3 up to 1 at D = 0.5 (a tensile-failed particle);
+    an intact particle in compression gets none. Smooth twin: step(I1 / c0) and a soft clip.
+    """
+    if model.artificial_stress_where == "all":
+        return None
+    i1 = sigma_eff[:, XX] + sigma_eff[:, YY] + sigma_eff[:, ZZ]
+    tensile = smooth.step(i1 / params.cohesion_pa, model.sharpness)
+    if not model.damage:
+        return tensile
+    damaged = smooth.clip01(damage_cbrt**3 / AS_FULL_DAMAGE, model.sharpness)
+    return jnp.maximum(tensile, damaged)
 
 
 def _mass_sum(mass, idx, fx, fy) -> jax.Array:
@@ -246,10 +274,12 @@ def acceleration(
     rho: jax.Array,
     mass: jax.Array,
     sigma_eff: jax.Array,
+    as_weight: jax.Array | None = None,
 ) -> jax.Array:
-    """Internal acceleration (N, 2), m/s^2 (eq. 15), without contact forces."""
+    """Internal acceleration (N, 2), m/s^2 (eq. 15), without contact forces; `as_weight` (N,)
+    scales each particle's artificial stress (`artificial_stress_weight`; None: 1)."""
     p = pairs
-    s_over, R = _stress_terms(model, params, rho, sigma_eff)
+    s_over, R = _stress_terms(model, params, rho, sigma_eff, as_weight)
     s_i = [s_over[:, c] for c in range(3)]
     R_i = R_j = None
     if R is not None:
@@ -271,13 +301,14 @@ def ghost_acceleration(
     rho: jax.Array,
     mass: jax.Array,
     sigma_eff: jax.Array,
+    as_weight: jax.Array | None = None,
 ) -> jax.Array:
     """Acceleration (N, 2), m/s^2, of each particle from the mirror images of its neighbours and
     of itself across its platen: the same pair terms as `acceleration`, with mirrored stress
     (xy sign flipped) and velocity. Times the mass it is the platen force on the particle.
     Computed on the ghost rows only (the band near the platens), zero elsewhere."""
     g, rows = ghosts, ghosts.at_rows
-    s_over, R = _stress_terms(model, params, rho, sigma_eff)
+    s_over, R = _stress_terms(model, params, rho, sigma_eff, as_weight)
     s_i = [rows(s_over[:, c]) for c in range(3)]
     sxx, syy, sxy = _columns(s_over, g.idx)
     s_j = [sxx, syy, -sxy]  # the xy component flips in the mirror

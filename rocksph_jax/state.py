@@ -67,6 +67,7 @@ class Model:
     ghost_band: bool = True
     ghost_capacity: int | None = None
     tension: Literal["paper", "cap"] = "paper"
+    artificial_stress_where: Literal["tension", "all"] = "tension"
     sharpness: float | None = None
     dtype: Literal["float32", "float64"] = "float32"
     neighbour_capacity: int = 32
@@ -100,6 +101,12 @@ class Model:
             self.ghost_capacity,
         )
         _check(self.tension in ("paper", "cap"), "model.tension", "'paper' or 'cap'", self.tension)
+        _check(
+            self.artificial_stress_where in ("tension", "all"),
+            "model.artificial_stress_where",
+            "'tension' or 'all'",
+            self.artificial_stress_where,
+        )
         _check(
             self.sharpness is None or self.sharpness > 0,
             "model.sharpness",
