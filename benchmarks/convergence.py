@@ -1,0 +1,121 @@
+"""Convergence of the flawed-specimen curve in the time step (CFL) and the resolution (dx).
+
+    python benchmarks/convergence.py --quick   # dx 2 mm, CFL 0.45 / 0.3 / 0.15, 45 deg flaw
+    python benchmarks/convergence.py           # CFL 0.45 / 0.3 / 0.15 / 0.075 x dx 2 / 1 / 0.5 mm
+                                               # x flaws at 45 (default), 0 and 60 deg
+    python benchmarks/convergence.py --json    # one JSON list of rows
+
+Per run (the default case otherwise, final strain 0.5 %, past the peak of these cases): the peak
+stress and the strain at the peak, the crack-initiation stress (axial stress when the first
+particle fails in tension, resolved to 5 records), the stress at 1.5 x the peak strain, the
+tensile- and shear-failed particle counts at the end, a stress-noise measure and the wall time
+(compile included; a number measured while other work runs is contaminated). Noise: at the last
+state before the peak, the RMS of sigma_yy minus its kernel-weighted local mean over the intact
+particles (no damage above 0.01, no plastic strain) farther than 3 dx from a failed one, in MPa;
+and the number of isolated failed particles (no failed particle within 1.5 dx).
+Extra --set overrides apply to every run (e.g. --set numerics.xsph_eps=0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+BASE = ["loading.final_strain=0.005"]
+
+
+def grid(quick: bool) -> list[tuple[float, float, float]]:
+    """(dx_mm, cfl, flaw angle deg) of every run."""
+    if quick:
+        return [(2.0, c, 45.0) for c in (0.45, 0.3, 0.15)]
+    return [(d, c, a) for a in (45.0, 0.0, 60.0) for d in (2.0, 1.0, 0.5)
+            for c in (0.45, 0.3, 0.15, 0.075)]
+
+
+def _noise(model, snap: dict) -> tuple[float, int]:
+    """(RMS of sigma_yy about its local mean in intact regions, MPa; isolated failed count)."""
+    pos, syy = snap["positions"], snap["stress"][:, 1]
+    failed = snap["fail_mode"] > 0
+    damaged = failed | (snap["damage"] > 0.01) | (snap["plastic_strain"] > 0)
+    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
+    h = model.h_m
+    q = d / h
+    w = np.where(q < 2, np.where(q < 1, 1 - 1.5 * q**2 + 0.75 * q**3, 0.25 * (2 - q) ** 3), 0.0)
+    mean = (w @ syy) / w.sum(axis=1)
+    near_failed = (d[:, failed] < 3 * model.dx_m).any(axis=1) if failed.any() else \
+        np.zeros(len(syy), bool)
+    intact = ~damaged & ~near_failed
+    rms = float(np.sqrt(np.mean((syy - mean)[intact] ** 2)) / 1e6) if intact.any() else np.nan
+    dff = d[np.ix_(failed, failed)] + np.eye(int(failed.sum())) * 1e9
+    isolated = int(np.sum(~(dff < 1.5 * model.dx_m).any(axis=1))) if failed.any() else 0
+    return rms, isolated
+
+
+def run_one(dx_mm: float, cfl: float, angle_deg: float, sets: list[str]) -> dict:
+    from rocksph_jax import build, initial_state, load_case, record_to_curve, run_chunked
+
+    s = build(load_case(None, [*BASE, f"specimen.dx_mm={dx_mm}", f"numerics.cfl={cfl}",
+                               f"flaws.0.angle_deg={angle_deg}", *sets]))
+    st = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
+    every = s.model.record_every
+    t0 = time.perf_counter()
+    out = run_chunked(s.model, s.params, st, s.n_steps, chunk_steps=every * 25,
+                      snapshot_every=every * 5, progress=False)
+    wall = time.perf_counter() - t0
+    c = record_to_curve(out.model, out.records)
+    sy, e, t = c["axial_stress_MPa"], c["axial_strain"], c["time_s"]
+    k = int(np.argmax(sy))
+    snaps = out.snapshots
+    first = next((sn for sn in snaps if np.any(sn["fail_mode"] == 1)), None)
+    pre = [sn for sn in snaps if sn["time_s"] <= t[k]] or snaps[:1]
+    rms, isolated = _noise(s.model, pre[-1])
+    fm = snaps[-1]["fail_mode"]
+    e15 = 1.5 * e[k]
+    return {
+        "flaw_deg": angle_deg, "dx_mm": dx_mm, "cfl": cfl, "dt_s": float(s.params.dt_s),
+        "steps": s.n_steps, "peak_MPa": float(sy[k]), "peak_strain": float(e[k]),
+        "crack_init_MPa": float(np.interp(first["time_s"], t, sy)) if first else None,
+        "stress_1p5_MPa": float(np.interp(e15, e, sy)) if e15 <= e[-1] else None,
+        "n_tensile": int(np.sum(fm == 1)), "n_shear": int(np.sum(fm == 2)),
+        "noise_rms_MPa": rms, "isolated_failed": isolated, "wall_s": wall,
+    }
+
+
+def _fmt(x, f: str) -> str:
+    return "-" if x is None else format(x, f)
+
+
+def _print(rows: list[dict]) -> None:
+    print(f"{'flaw':>5} {'dx':>5} {'cfl':>6} {'peak':>7} {'e_pk %':>7} {'init':>7} "
+          f"{'1.5 e':>7} {'tens':>5} {'shear':>5} {'noise':>6} {'isol':>5} {'wall s':>7}")
+    for r in rows:
+        print(f"{r['flaw_deg']:>5.0f} {r['dx_mm']:>5.2f} {r['cfl']:>6.3f} {r['peak_MPa']:>7.2f} "
+              f"{100 * r['peak_strain']:>7.3f} {_fmt(r['crack_init_MPa'], '7.2f')} "
+              f"{_fmt(r['stress_1p5_MPa'], '7.2f')} {r['n_tensile']:>5d} {r['n_shear']:>5d} "
+              f"{r['noise_rms_MPa']:>6.2f} {r['isolated_failed']:>5d} {r['wall_s']:>7.1f}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--set", action="append", default=[], dest="sets")
+    args = ap.parse_args(argv)
+    rows = []
+    for dx, cfl, ang in grid(args.quick):
+        rows.append(run_one(dx, cfl, ang, args.sets))
+        if not args.json:
+            print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    if args.json:
+        print(json.dumps(rows, indent=1))
+    else:
+        _print(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
