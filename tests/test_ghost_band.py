@@ -32,7 +32,9 @@ def _assert_same(out, rtol=1e-11):
         assert np.max(np.abs(a - b)) <= rtol * scale, (f, np.max(np.abs(a - b)) / scale)
     for f in RECORDS:
         a, b = np.asarray(getattr(rb, f)), np.asarray(getattr(rf, f))
-        scale = np.max(np.abs(b)) + 1e-300
+        # the net shear reaction is zero by symmetry up to round-off: its scale is the normal one
+        ref = rf.top_force_n_m if f == "top_shear_n_m" else b
+        scale = np.max(np.abs(np.asarray(ref))) + 1e-300
         assert np.max(np.abs(a - b)) <= rtol * scale, (f, np.max(np.abs(a - b)) / scale)
     np.testing.assert_array_equal(np.asarray(sb.fail_mode), np.asarray(sf.fail_mode))
     return sb, rb
