@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rocksph_jax import contact, runner
+from rocksph_jax import integrate, runner
 from rocksph_jax.config import Setup
 from rocksph_jax.integrate import initial_state, rebuild_neighbours, simulate
 from rocksph_jax.state import Model, Params, State
@@ -117,42 +117,48 @@ def resolve_mode(mode: str) -> str:
 # ---- per-chunk host checks ----------------------------------------------------------------
 
 
-_platen_forces = jax.jit(contact.platen_forces, static_argnums=0)
+_step = jax.jit(integrate.step, static_argnums=0)
 
 
 @jax.jit
-def _sign_stats(fx, fy, vx, x, ux, centre, v_eps):
-    contact_ = fy != 0
-    slip = contact_ & (jnp.abs(vx) > v_eps) & (fx != 0)
+def _sign_stats(ft, normal, vx, x, ux, centre, v_eps):
+    contact_ = ft != 0
+    slip = contact_ & (jnp.abs(vx) > v_eps)
     side = jnp.sign(x - centre)
     n_slip = jnp.sum(slip)
-    opposes = jnp.where(n_slip > 0, jnp.sum(slip & (fx * vx < 0)) / jnp.maximum(n_slip, 1),
+    opposes = jnp.where(n_slip > 0, jnp.sum(slip & (ft * vx < 0)) / jnp.maximum(n_slip, 1),
                         jnp.nan)
-    fabs = jnp.sum(jnp.where(contact_, jnp.abs(fx), 0.0))
-    inward = jnp.where(fabs > 0, -jnp.sum(jnp.where(contact_, fx * side, 0.0))
-                       / jnp.maximum(fabs, 1e-30), jnp.nan)
+    fabs = jnp.sum(jnp.abs(ft))
+    inward = jnp.where(fabs > 0, -jnp.sum(ft * side) / jnp.maximum(fabs, 1e-30), jnp.nan)
     outward_u = jnp.sum(jnp.where(contact_, ux * side, 0.0)) / jnp.maximum(jnp.sum(contact_), 1)
-    mobilised = fabs / jnp.maximum(jnp.sum(jnp.where(contact_, jnp.abs(fy), 0.0)), 1e-30)
+    mobilised = fabs / jnp.maximum(normal, 1e-30)
     return n_slip, opposes, inward, outward_u, mobilised
 
 
 def platen_friction_check(model: Model, params: Params, state: State) -> dict[str, float]:
     """Direction of the platen friction on the particles touching a platen, at this state.
 
-    Returns `friction_opposes_slip` (fraction of sliding contact particles, |v_x| > the slip
-    velocity scale, whose friction force points against their lateral velocity; 1 = Coulomb
-    friction as it must be), `friction_inward` (-sum f_x sign(x - W/2) / sum |f_x| over the
-    contact particles: +1 = all friction points to the specimen's centre line, i.e. it resists
-    the lateral expansion and confines the ends; -1 = it pushes them apart), `contact_outward_mm`
-    (mean u_x sign(x - W/2) of the contact particles, mm: > 0 = the ends widen), and
-    `friction_mobilised` (sum |f_t| / sum |f_n| over them: <= mu; = mu at full sliding).
+    The friction force of each particle (N/m) is that of the next step: the step taken with the
+    run's mu minus the step taken with mu = 0 (mass times the difference of the accelerations);
+    its slip velocity is the one the friction acts on (half-step velocity plus XSPH drift).
+    Returns `friction_opposes_slip` (fraction of sliding contact particles, |v_slip| > the slip
+    velocity scale, whose friction force points against their slip; 1 = Coulomb friction as it
+    must be; nan when every contact particle sticks), `friction_inward` (-sum f_x sign(x - W/2) /
+    sum |f_x| over the particles with friction: +1 = all friction points to the specimen's centre
+    line, i.e. it resists the lateral expansion and confines the ends; -1 = it pushes them
+    apart), `contact_outward_mm` (mean u_x sign(x - W/2) of those particles, mm: > 0 = the ends
+    widen), and `friction_mobilised` (sum |f_t| / the sum of the two normal reactions: <= mu;
+    = mu at full sliding).
     """
     if not (model.platens and model.friction):
         return {}
-    t = state.step.astype(params.dt_s.dtype) * params.dt_s
-    pf = _platen_forces(model, params, state.positions, state.v, state.mass_kg_m, t)
+    on, (top_n, bottom_n, _) = _step(model, params, state)
+    off, _ = _step(model, params.replace(platen_friction=jnp.zeros_like(params.platen_friction)),
+                   state)
+    ft = state.mass_kg_m * (on.acc[:, 0] - off.acc[:, 0])
+    v_slip = state.v[:, 0] + 0.5 * params.dt_s * state.acc[:, 0] + on.xsph_dv[:, 0]
     n_slip, opp, inward, outward, mob = _sign_stats(
-        pf.force[:, 0], pf.force[:, 1], state.v[:, 0], state.positions[:, 0], state.u[:, 0],
+        ft, top_n + bottom_n, v_slip, state.positions[:, 0], state.u[:, 0],
         0.5 * model.width_m, model.friction_slip_velocity_m_s,
     )
     return {

@@ -220,7 +220,10 @@ def test_platen_friction_opposes_slip_and_confines(small_study):
     _, _, res = small_study
     rows = {r["loading.platen_friction"]: r for r in res.rows if r["material.cohesion_MPa"] == 10}
     fr = rows[0.5]
-    assert fr["friction_opposes_slip"] == 1.0
+    # Coulomb friction sticks below mu |f_n| (contact.py): where no contact particle slides
+    # there is no direction to check (nan), else every sliding one is opposed
+    opposes = fr["friction_opposes_slip"]
+    assert opposes == 1.0 or not np.isfinite(opposes)
     assert fr["friction_inward"] > 0.5
     assert fr["contact_outward_mm"] > 0  # the ends widen
     assert 0 < fr["friction_mobilised"] <= 0.5 + 1e-6
