@@ -109,7 +109,9 @@ def test_example_studies_resolve():
 def test_vmapped_batch_equals_single_runs():
     """8 parameter sets through ONE vmapped compile give the curves of 8 single runs (float64:
     to round-off; the vmapped neighbour rebuild is a select, the numbers are the same)."""
-    cohesions = np.linspace(4.0, 18.0, 8)
+    # all below the strength at which TINY's 0.5 % final strain ends the run before the peak
+    # (~14 MPa cohesion with the artificial stress restricted to tension and damage)
+    cohesions = np.linspace(4.0, 12.0, 8)
     setups = [config.build(config.load_case(None, TINY + ["numerics.dtype=float64",
                                                           "numerics.chunk_steps=560",
                                                           f"material.cohesion_MPa={c}"]))
