@@ -114,7 +114,9 @@ def test_example_studies_resolve():
 def test_vmapped_batch_equals_single_runs():
     """8 parameter sets through ONE vmapped compile give the curves of 8 single runs (float64:
     to round-off; the vmapped neighbour rebuild is a select, the numbers are the same)."""
-    cohesions = np.linspace(4.0, 18.0, 8)
+    # all below the strength at which TINY's 0.5 % final strain ends the run before the peak
+    # (~14 MPa cohesion with the artificial stress restricted to tension and damage)
+    cohesions = np.linspace(4.0, 12.0, 8)
     setups = [config.build(config.load_case(None, TINY + ["numerics.dtype=float64",
                                                           "numerics.chunk_steps=560",
                                                           f"material.cohesion_MPa={c}"]))
@@ -225,7 +227,10 @@ def test_platen_friction_opposes_slip_and_confines(small_study):
     _, _, res = small_study
     rows = {r["loading.platen_friction"]: r for r in res.rows if r["material.cohesion_MPa"] == 10}
     fr = rows[0.5]
-    assert fr["friction_opposes_slip"] == 1.0
+    # Coulomb friction sticks below mu |f_n| (contact.py): where no contact particle slides
+    # there is no direction to check (nan), else every sliding one is opposed
+    opposes = fr["friction_opposes_slip"]
+    assert opposes == 1.0 or not np.isfinite(opposes)
     assert fr["friction_inward"] > 0.5
     assert fr["contact_outward_mm"] > 0  # the ends widen
     assert 0 < fr["friction_mobilised"] <= 0.5 + 1e-6

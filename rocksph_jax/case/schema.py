@@ -198,6 +198,15 @@ DEFAULTS: dict[str, dict[str, Key]] = {
         "friction": Key(True, "", "Coulomb friction at the platens (eq. 27).", model="friction"),
         "artificial_stress": Key(True, "", "Monaghan/Gray artificial stress: no tensile clumping.",
                                  model="artificial_stress"),
+        "artificial_stress_where": Key(
+            "tension",
+            "",
+            "'tension': only where the mean stress is tensile or the particle is damaged (full at "
+            "D = 0.5), so intact rock in compression is unbiased; 'all': every tensile principal "
+            "stress (Monaghan/Gray, the earlier form).",
+            choices=("tension", "all"),
+            model="artificial_stress_where",
+        ),
         "xsph": Key(True, "", "XSPH velocity smoothing (eq. 17, sign corrected).", model="xsph"),
         "tension": Key(
             "paper",
