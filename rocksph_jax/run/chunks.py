@@ -385,7 +385,9 @@ def run_chunked(
         if next_snap[0] is not None and done >= next_snap[0]:
             snapshots.append(snapshot_of(st, params))
             next_snap[0] += snapshot_every
-        bar.update(done)
+        strain = float(rec.top_disp_m[-1]) / model.height_m
+        stress_mpa = float(rec.top_force_n_m[-1]) / model.width_m / 1e6
+        bar.update(done, f"axial strain {100 * strain:.3f} %, stress {stress_mpa:.2f} MPa")
 
     def failed(_i, err: SimulationError):
         good = _concat(records)

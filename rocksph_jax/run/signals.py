@@ -70,27 +70,49 @@ def defer_signals() -> None:
 
 
 class Progress:
-    """A one-line text progress bar with ETA on stderr (silent when disabled)."""
+    """Progress on stderr (silent when disabled): on a terminal a one-line bar redrawn in
+    place; otherwise (a log file, a SLURM job) a plain line at most every `every_s` seconds
+    and at the end. The ETA comes from the steady step rate, measured from the first update on
+    (the first chunk carries the compile), so it is "--" until a second update."""
 
-    def __init__(self, total: int, label: str = "run", enabled: bool = True):
-        self.total, self.label, self.enabled = total, label, enabled
+    def __init__(self, total: int, label: str = "run", enabled: bool = True,
+                 every_s: float = 30.0):
+        self.total, self.label, self.enabled, self.every_s = total, label, enabled, every_s
         self.t0 = time.perf_counter()
+        self.first: tuple[float, int] | None = None  # (time, steps) at the first update
+        self.last_line = -float("inf")
         self.open = False
+        self.tty = bool(getattr(sys.stderr, "isatty", lambda: False)())
+
+    def eta_s(self, done: int, now: float) -> float:
+        """Seconds left at the steady rate since the first update (nan before a second)."""
+        if self.first is None or done <= self.first[1]:
+            return float("nan")
+        rate = (done - self.first[1]) / max(now - self.first[0], 1e-9)
+        return (self.total - done) / rate
 
     def update(self, done: int, extra: str = "") -> None:
         if not self.enabled:
             return
+        now = time.perf_counter()
+        eta = self.eta_s(done, now)
+        if self.first is None:
+            self.first = (now, done)
         frac = done / max(self.total, 1)
-        el = time.perf_counter() - self.t0
-        eta = el / frac - el if frac > 0 else float("nan")
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(
-            f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}%  {el:6.1f}s elapsed  "
-            f"ETA {eta:6.1f}s {extra}"
-        )
-        self.open = done < self.total
-        if not self.open:
-            sys.stderr.write("\n")
+        el = now - self.t0
+        eta_text = "--" if eta != eta else f"{eta:.0f}s"
+        finished = done >= self.total
+        if self.tty:
+            bar = "#" * int(30 * frac)
+            sys.stderr.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}%  {el:6.1f}s "
+                             f"elapsed  ETA {eta_text:>6} {extra}")
+            self.open = not finished
+            if finished:
+                sys.stderr.write("\n")
+        elif finished or now - self.last_line >= self.every_s:
+            sys.stderr.write(f"{self.label}: step {done} of {self.total} ({100 * frac:.1f} %), "
+                             f"{el:.0f}s elapsed, ETA {eta_text} {extra}".rstrip() + "\n")
+            self.last_line = now
         sys.stderr.flush()
 
     def close(self) -> None:
