@@ -85,7 +85,11 @@ def _param_lines(params: Mapping[str, Any]) -> list[str]:
 
 
 def validate_curve(curve: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """Check the curve contract; return float64 copies in `CURVE_COLUMNS` order."""
+    """Check the curve contract; return float64 copies in `CURVE_COLUMNS` order. A curve of the
+    earlier contract (without any of `LATER_COLUMNS`) gets them as NaN (not recorded)."""
+    if not any(c in curve for c in LATER_COLUMNS) and CURVE_COLUMNS[0] in curve:
+        n_rows = len(np.atleast_1d(curve[CURVE_COLUMNS[0]]))  # a curve of the earlier contract
+        curve = {**curve, **{c: np.full(n_rows, np.nan) for c in LATER_COLUMNS}}
     missing = [c for c in CURVE_COLUMNS if c not in curve]
     unknown = sorted(set(curve) - set(CURVE_COLUMNS))
     if missing or unknown:
