@@ -276,6 +276,11 @@ def main(argv: list[str] | None = None) -> int:
                   "kept: run the same `rocksph study` command again to continue",
                   file=sys.stderr)
             return 130
+        if args.command == "calibrate":
+            print(f"rocksph calibrate: interrupted ({one_line(err)}); a fit is not resumed "
+                  "from the middle: run the same `rocksph calibrate` command again",
+                  file=sys.stderr)
+            return 130
         run_file = getattr(err, "run_file", None) or "RUN.h5"
         print(
             f"rocksph {args.command}: interrupted ({one_line(err)}); continue with: rocksph "

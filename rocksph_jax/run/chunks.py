@@ -348,7 +348,7 @@ def chunk_loop(
             if on_chunk is not None:
                 on_chunk(model, state, rec, done)
             done += n
-            if pending["signal"] is not None:
+            if pending["signal"] is not None and done < n_steps:  # a finished run is finished
                 raise Interrupted(f"signal {pending['signal']}")
     return model, state, done, retries
 
