@@ -12,18 +12,25 @@ Contract with the solver (the data handed in; units SI unless the name says othe
   specimen that gets wider has negative lateral strain (elastic plane strain:
   lateral/axial = -nu/(1 - nu) = -0.247 for the default rock).
 * **snapshot**: dict with `step` (int), `time_s` (s), `positions` (N, 2) m, `displacement`
-  (N, 2) m, `stress` (N, 4) Pa *tension positive*, columns xx, yy, xy, zz, `damage` (N,) in
-  [0, 1], `plastic_strain` (N,), `fail_mode` (N,) int: 0 intact, 1 tensile first, 2 shear first.
+  (N, 2) m, `velocity` (N, 2) m/s, `stress` (N, 4) Pa *tension positive*, columns xx, yy, xy,
+  zz, `damage` (N,) in [0, 1], `plastic_strain` (N,), `fail_mode` (N,) int: 0 intact, 1 tensile
+  first, 2 shear first. `velocity` is optional (`OPTIONAL_SNAPSHOT_ARRAYS`): run files of format
+  1 have none, and `read_run` then leaves it out of the dict.
 * **meta**: dict with `version`, `jax_version`, `dtype` (str), `case` (the resolved case as the
   nested dict of its TOML; TOML has no null, so keys whose value is None are left out of the
   stored text) and `params` (name -> float, SI; the unit is read from the name's suffix).
 
-HDF5 layout (`write_run` / `read_run`): /config (attr `case_toml` + the case as nested groups
-and attributes), /params (scalar datasets with a `unit` attr), /curve (1D datasets), /snapshots/
-NNNNNN (index in save order; attrs `step`, `time_s`), /restart (flat solver-state arrays, exact
-dtypes), /provenance (attrs), and /VTKHDF: the last snapshot as a VTKHDF 1.0 UnstructuredGrid of
-vertex cells, so ParaView's VTKHDF reader can open the run file directly. `export_vtk` writes
-every snapshot as legacy ASCII .vtk POLYDATA plus a `.vtk.series` file for ParaView.
+HDF5 layout (`write_run` / `read_run`, attrs `format`, `format_version` = 2): /config (attr
+`case_toml` + the case as nested groups and attributes), /params (scalar datasets with a `unit`
+attr), /curve (1D datasets), /snapshots/NNNNNN (index in save order; attrs `step`, `time_s`; one
+dataset per snapshot array, attr `unit`), /restart (flat solver-state arrays, exact dtypes),
+/provenance (attrs), and /VTKHDF: every snapshot as one step of a temporal VTKHDF 2.0
+UnstructuredGrid of vertex cells (`rocksph_jax.io.vtkhdf`), so ParaView 5.12+ opens the run file
+as a time series (`pyvista.read(path, force_ext=".vtkhdf")`, `vtk.vtkHDFReader`). `write_run`
+writes it whole; `update_run` appends the new steps in place (and rebuilds it from /snapshots
+when the file has an older /VTKHDF). Format 1 files (no velocity, /VTKHDF of the last snapshot
+only) read the same way. `rocksph_jax.io.vtk.export_vtk` writes the snapshots as XML .vtu files
+plus a .pvd time series (ParaView, pyvista, meshio).
 """
 
 
@@ -52,35 +59,44 @@ from rocksph_jax.io.curves import (
     validate_meta,
 )
 from rocksph_jax.io.files import atomic_path
+from rocksph_jax.io.vtkhdf import append_vtkhdf, can_append, write_vtkhdf
 
 __all__ = [
-    "SNAPSHOT_ARRAYS", "FORMAT_NAME", "FORMAT_VERSION", "validate_snapshot", "write_run",
+    "SNAPSHOT_ARRAYS", "OPTIONAL_SNAPSHOT_ARRAYS", "FORMAT_NAME", "FORMAT_VERSION",
+    "validate_snapshot", "write_run",
     "update_run", "append_snapshot", "read_run", "read_run_case",
 ]
 
 FORMAT_NAME = "rocksph_jax run"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: snapshots carry `velocity`, /VTKHDF holds every snapshot (1 reads too)
 
 # name -> (trailing shape, unit, integer?)
 SNAPSHOT_ARRAYS: dict[str, tuple[tuple[int, ...], str, bool]] = {
     "positions": ((2,), "m", False),
     "displacement": ((2,), "m", False),
+    "velocity": ((2,), "m/s", False),
     "stress": ((4,), "Pa, tension positive, columns xx, yy, xy, zz", False),
     "damage": ((), "1, in [0, 1]", False),
     "plastic_strain": ((), "1", False),
     "fail_mode": ((), "0 intact, 1 tensile first, 2 shear first", True),
 }
+# arrays a snapshot may lack: run files of format 1 have no velocity
+OPTIONAL_SNAPSHOT_ARRAYS = ("velocity",)
 
 
 def validate_snapshot(snap: Mapping[str, Any], index: int = 0) -> dict[str, Any]:
-    """Check the snapshot contract (keys, shapes, fail_mode values); return numpy copies."""
-    need = ("step", "time_s", *SNAPSHOT_ARRAYS)
+    """Check the snapshot contract (keys, shapes, fail_mode values); return numpy copies.
+
+    An optional array (`OPTIONAL_SNAPSHOT_ARRAYS`) that is absent stays absent."""
+    need = ("step", "time_s", *(k for k in SNAPSHOT_ARRAYS if k not in OPTIONAL_SNAPSHOT_ARRAYS))
     missing = [k for k in need if k not in snap]
     if missing:
         raise ValueError(f"snapshot {index}: missing key(s) {missing}; required {list(need)}")
     out: dict[str, Any] = {"step": int(snap["step"]), "time_s": float(snap["time_s"])}
     n = np.shape(snap["positions"])[0] if np.ndim(snap["positions"]) >= 1 else -1
     for name, (trail, _unit, is_int) in SNAPSHOT_ARRAYS.items():
+        if name not in snap and name in OPTIONAL_SNAPSHOT_ARRAYS:
+            continue
         a = np.asarray(snap[name])
         if a.shape != (n, *trail):
             raise ValueError(
@@ -148,53 +164,13 @@ def _write_attrs_tree(group: h5py.Group, tree: Mapping[str, Any]) -> None:
                 group.attrs[key] = json.dumps(value, default=str)
 
 
-def vtk_point_arrays(snap: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """Point data shared by VTKHDF and legacy VTK: SI units, stress tension positive."""
-    s = np.asarray(snap["stress"], dtype=np.float64)
-    xx, yy, xy, zz = s.T
-    mean = (xx + yy + zz) / 3.0
-    j2 = 0.5 * ((xx - mean) ** 2 + (yy - mean) ** 2 + (zz - mean) ** 2) + xy**2
-    u = np.asarray(snap["displacement"], dtype=np.float64)
-    return {
-        "damage": np.asarray(snap["damage"], dtype=np.float64),
-        "plastic_strain": np.asarray(snap["plastic_strain"], dtype=np.float64),
-        "fail_mode": np.asarray(snap["fail_mode"], dtype=np.int32),
-        "displacement": np.column_stack([u, np.zeros(len(u))]),
-        "stress": s,
-        "von_mises": np.sqrt(3.0 * j2),
-    }
-
-
-def _write_vtkhdf(f: h5py.File, snap: Mapping[str, Any]) -> None:
-    """Last snapshot as a VTKHDF 1.0 UnstructuredGrid of vertex cells (ParaView reader)."""
-    if "VTKHDF" in f:
-        del f["VTKHDF"]
-    g = f.create_group("VTKHDF")
-    g.attrs["Version"] = np.array([1, 0], dtype=np.int64)
-    t = b"UnstructuredGrid"
-    g.attrs.create("Type", t, dtype=h5py.string_dtype("ascii", len(t)))
-    pos = np.asarray(snap["positions"], dtype=np.float64)
-    n = len(pos)
-    g["NumberOfPoints"] = np.array([n], dtype=np.int64)
-    g["NumberOfCells"] = np.array([n], dtype=np.int64)
-    g["NumberOfConnectivityIds"] = np.array([n], dtype=np.int64)
-    g["Points"] = np.column_stack([pos, np.zeros(n)])
-    g["Connectivity"] = np.arange(n, dtype=np.int64)
-    g["Offsets"] = np.arange(n + 1, dtype=np.int64)
-    g["Types"] = np.ones(n, dtype=np.uint8)  # VTK_VERTEX
-    pd = g.create_group("PointData")
-    for name, arr in vtk_point_arrays(snap).items():
-        pd[name] = arr
-    fd = g.create_group("FieldData")
-    fd["TimeValue"] = np.array([float(snap["time_s"])])
-    fd["Step"] = np.array([int(snap["step"])], dtype=np.int64)
-
-
 def _write_snapshot(group: h5py.Group, index: int, snap: Mapping[str, Any]) -> None:
     g = group.create_group(f"{index:06d}")
     g.attrs["step"] = int(snap["step"])
     g.attrs["time_s"] = float(snap["time_s"])
     for name, (_trail, unit, _is_int) in SNAPSHOT_ARRAYS.items():
+        if name not in snap:  # an optional array (validated before)
+            continue
         a = np.asarray(snap[name])
         ds = g.create_dataset(name, data=a, compression="gzip" if a.size > 4096 else None)
         ds.attrs["unit"] = unit
@@ -250,8 +226,7 @@ def write_run(
             _write_snapshot(gs, i, s)
         _write_restart(f, restart)
         f.create_group("provenance").attrs.update(_provenance(meta))
-        if snaps:
-            _write_vtkhdf(f, snaps[-1])
+        write_vtkhdf(f, snaps)
     return path
 
 
@@ -282,8 +257,10 @@ def update_run(
                 _write_snapshot(gs, start + i, s)
             if restart is not None:
                 _write_restart(f, restart)
-            if snaps:
-                _write_vtkhdf(f, snaps[-1])
+            if snaps and can_append(f, snaps):
+                append_vtkhdf(f, snaps)
+            elif snaps:  # an older /VTKHDF (last snapshot only, or without velocity): rebuild
+                write_vtkhdf(f, _read_snapshots(f))
     return path
 
 
@@ -326,6 +303,18 @@ def _open_run(path: Path) -> Iterator[h5py.File]:
             raise ValueError(f"{path}: incomplete or damaged run file ({err})") from None
 
 
+def _read_snapshots(f: h5py.File) -> list[dict[str, Any]]:
+    """/snapshots in save order; an optional array the file lacks is left out of the dict."""
+    snaps = []
+    for key in sorted(f["snapshots"]):
+        g = f["snapshots"][key]
+        s: dict[str, Any] = {"step": int(g.attrs["step"]), "time_s": float(g.attrs["time_s"])}
+        s.update({name: g[name][()] for name in SNAPSHOT_ARRAYS
+                  if name in g or name not in OPTIONAL_SNAPSHOT_ARRAYS})
+        snaps.append(s)
+    return snaps
+
+
 def read_run_case(path: str | os.PathLike) -> dict[str, Any]:
     """The case (nested dict of its TOML) stored in a run file, without reading the arrays."""
     path = Path(path)
@@ -346,12 +335,7 @@ def read_run(path: str | os.PathLike) -> dict[str, Any]:
         params = {k: float(ds[()]) for k, ds in f["params"].items()}
         case = tomllib.loads(_decode(f["config"].attrs["case_toml"]))
         curve = {c: f["curve"][c][()] for c in CURVE_COLUMNS}
-        snaps = []
-        for key in sorted(f["snapshots"]):
-            g = f["snapshots"][key]
-            s: dict[str, Any] = {"step": int(g.attrs["step"]), "time_s": float(g.attrs["time_s"])}
-            s.update({name: g[name][()] for name in SNAPSHOT_ARRAYS})
-            snaps.append(s)
+        snaps = _read_snapshots(f)
         restart = {k: ds[()] for k, ds in f["restart"].items()} if "restart" in f else None
         meta = {"version": prov["version"], "jax_version": prov["jax_version"],
                 "dtype": prov["dtype"], "case": case, "params": params}

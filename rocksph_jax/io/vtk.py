@@ -1,11 +1,18 @@
-"""Legacy ASCII VTK export of a run's snapshots (ParaView: open the `.vtk.series` file).
+"""XML VTK export of a run's snapshots: one `.vtu` per snapshot plus a `.pvd` time series.
 
-numpy only; reads the snapshot dicts of `rocksph_jax.io.runfile.read_run`.
+numpy only (the XML is written here; meshio, pyvista, vtk and ParaView read it back). Reads the
+snapshot dicts of `rocksph_jax.io.runfile.read_run`; the point fields are those of the run
+file's /VTKHDF group (`rocksph_jax.io.vtkhdf.point_arrays`).
+
+Each `.vtu` is an UnstructuredGrid of vertex cells (one per particle), points in m (z = 0), data
+arrays inline: base64 binary (default; little endian, UInt64 headers, no compression) or ascii
+(shortest round-trip decimal). FieldData holds `TimeValue` (s) and `Step`. The `.pvd` lists the
+files with their times (s): open it in ParaView, or `pyvista.read("snapshot.pvd")`.
 """
 
 from __future__ import annotations
 
-import json
+import base64
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -14,57 +21,80 @@ from typing import Any
 import numpy as np
 
 from rocksph_jax.io.files import atomic_path
-from rocksph_jax.io.runfile import validate_snapshot, vtk_point_arrays
+from rocksph_jax.io.runfile import validate_snapshot
+from rocksph_jax.io.vtkhdf import STRESS_COMPONENTS, point_arrays, series_has_velocity
 
 __all__ = ["export_vtk"]
 
+_VTK_TYPE = {np.dtype("<f8"): "Float64", np.dtype("<i8"): "Int64", np.dtype("<i4"): "Int32",
+             np.dtype("uint8"): "UInt8"}
 
-def _fmt_rows(a: np.ndarray) -> str:
-    a = a.reshape(len(a), -1)
-    return "\n".join(" ".join(repr(float(v)) for v in row) for row in a) + "\n"
+
+def _data_array(name: str | None, a: np.ndarray, binary: bool, extra: str = "") -> str:
+    """One <DataArray> element, values row-major (tuples of `a.shape[1]` components)."""
+    a = np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<"))
+    ncomp = 1 if a.ndim == 1 else a.shape[1]
+    head = f'<DataArray type="{_VTK_TYPE[a.dtype]}"'
+    head += f' Name="{name}"' if name else ""
+    head += f' NumberOfComponents="{ncomp}"{extra} format="{"binary" if binary else "ascii"}">'
+    if binary:
+        raw = a.tobytes()
+        body = base64.b64encode(np.uint64(len(raw)).astype("<u8").tobytes() + raw).decode()
+    elif np.issubdtype(a.dtype, np.floating):
+        body = " ".join(repr(float(v)) for v in a.ravel())
+    else:
+        body = " ".join(str(int(v)) for v in a.ravel())
+    return f"{head}\n{body}\n</DataArray>\n"
+
+
+def _vtu_text(snap: Mapping[str, Any], velocity: bool, binary: bool) -> str:
+    pos = np.asarray(snap["positions"], dtype=np.float64)
+    n = len(pos)
+    parts = ['<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" '
+             'byte_order="LittleEndian" header_type="UInt64">\n<UnstructuredGrid>\n<FieldData>\n']
+    parts.append(_data_array("TimeValue", np.array([float(snap["time_s"])]), False,
+                             ' NumberOfTuples="1"'))
+    parts.append(_data_array("Step", np.array([int(snap["step"])], dtype=np.int64), False,
+                             ' NumberOfTuples="1"'))
+    parts.append(f'</FieldData>\n<Piece NumberOfPoints="{n}" NumberOfCells="{n}">\n<Points>\n')
+    parts.append(_data_array(None, np.column_stack([pos, np.zeros(n)]), binary))
+    parts.append("</Points>\n<Cells>\n")
+    parts.append(_data_array("connectivity", np.arange(n, dtype=np.int64), binary))
+    parts.append(_data_array("offsets", np.arange(1, n + 1, dtype=np.int64), binary))
+    parts.append(_data_array("types", np.ones(n, dtype=np.uint8), binary))  # VTK_VERTEX
+    parts.append('</Cells>\n<PointData Scalars="damage" Vectors="displacement">\n')
+    names = "".join(f' ComponentName{i}="{c}"' for i, c in enumerate(STRESS_COMPONENTS))
+    for name, a in point_arrays(snap, velocity).items():
+        parts.append(_data_array(name, a, binary, names if name == "stress" else ""))
+    parts.append("</PointData>\n</Piece>\n</UnstructuredGrid>\n</VTKFile>\n")
+    return "".join(parts)
 
 
 def export_vtk(
-    run: Mapping[str, Any], out_dir: str | os.PathLike, prefix: str = "snapshot"
+    run: Mapping[str, Any], out_dir: str | os.PathLike, prefix: str = "snapshot",
+    binary: bool = True,
 ) -> list[Path]:
-    """Write each snapshot of `run` (a `read_run` result or a dict with 'snapshots') as legacy
-    ASCII VTK POLYDATA with VERTICES (`<prefix>_NNNNNN.vtk`, coordinates in m, fields SI,
-    stress tension positive as a symmetric 3x3 tensor) plus `<prefix>.vtk.series` listing the
-    times (s) for ParaView. Returns the .vtk paths."""
+    """Write each snapshot of `run` (a `read_run` result or a dict with 'snapshots') as
+    `<prefix>_NNNNNN.vtu` (XML UnstructuredGrid of vertex cells; fields SI, stress tension
+    positive as a symmetric tensor XX, YY, ZZ, XY, YZ, XZ) and `<prefix>.pvd`, the time series
+    (times in s). Velocity is NaN in snapshots without one (run files of format 1) and left out
+    when no snapshot has it. `binary`: base64 binary arrays, else ascii. Returns the paths
+    written, the .pvd last."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    written, series = [], []
-    for i, raw in enumerate(run["snapshots"]):
-        snap = validate_snapshot(raw, i)
-        pos = np.asarray(snap["positions"], dtype=np.float64)
-        n = len(pos)
-        pa = vtk_point_arrays(snap)
-        xx, yy, xy, zz = pa["stress"].T
-        z = np.zeros(n)
-        tensor = np.column_stack([xx, xy, z, xy, yy, z, z, z, zz])
-        name = f"{prefix}_{i:06d}.vtk"
-        with atomic_path(out / name) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as f:
-            f.write("# vtk DataFile Version 3.0\n")
-            f.write(f"rocksph_jax snapshot step {snap['step']} time {snap['time_s']!r} s\n")
-            f.write("ASCII\nDATASET POLYDATA\n")
-            f.write(f"FIELD FieldData 2\nTIME 1 1 double\n{snap['time_s']!r}\n")
-            f.write(f"CYCLE 1 1 int\n{snap['step']}\n")
-            f.write(f"POINTS {n} double\n")
-            f.write(_fmt_rows(np.column_stack([pos, z])))
-            f.write(f"VERTICES {n} {2 * n}\n")
-            f.write("".join(f"1 {j}\n" for j in range(n)))
-            f.write(f"POINT_DATA {n}\n")
-            for key in ("damage", "plastic_strain", "von_mises"):
-                f.write(f"SCALARS {key} double 1\nLOOKUP_TABLE default\n")
-                f.write(_fmt_rows(pa[key]))
-            f.write("SCALARS fail_mode int 1\nLOOKUP_TABLE default\n")
-            f.write("\n".join(str(int(v)) for v in pa["fail_mode"]) + "\n")
-            f.write("VECTORS displacement double\n")
-            f.write(_fmt_rows(pa["displacement"]))
-            f.write("TENSORS stress double\n")
-            f.write(_fmt_rows(tensor))
+    snaps = [validate_snapshot(raw, i) for i, raw in enumerate(run["snapshots"])]
+    velocity = series_has_velocity(snaps)
+    written, entries = [], []
+    for i, snap in enumerate(snaps):
+        name = f"{prefix}_{i:06d}.vtu"
+        with atomic_path(out / name) as tmp:
+            tmp.write_text(_vtu_text(snap, velocity, binary), encoding="ascii")
         written.append(out / name)
-        series.append({"name": name, "time": float(snap["time_s"])})
-    with atomic_path(out / f"{prefix}.vtk.series") as tmp:
-        tmp.write_text(json.dumps({"file-series-version": "1.0", "files": series}, indent=1))
-    return written
+        entries.append(f'<DataSet timestep="{float(snap["time_s"])!r}" group="" part="0" '
+                       f'file="{name}"/>\n')
+    pvd = out / f"{prefix}.pvd"
+    with atomic_path(pvd) as tmp:
+        tmp.write_text('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" '
+                       'byte_order="LittleEndian">\n<Collection>\n' + "".join(entries)
+                       + "</Collection>\n</VTKFile>\n", encoding="ascii")
+    return [*written, pvd]

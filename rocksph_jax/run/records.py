@@ -78,6 +78,7 @@ def snapshot_of(state: State, params: Params) -> dict:
         "time_s": float(state.step) * float(params.dt_s),
         "positions": np.asarray(state.positions, np.float64),
         "displacement": np.asarray(state.u, np.float64),
+        "velocity": np.asarray(state.v, np.float64),
         "stress": np.asarray(weaken(state.sigma, state.damage), np.float64),
         "damage": d.astype(np.float64),
         "plastic_strain": np.asarray(state.eps_p, np.float64),
