@@ -215,7 +215,11 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--strain-unit", choices=("fraction", "percent"), default="fraction")
     pl.set_defaults(func=_cmd_plot)
 
-    e = sub.add_parser("export", help="write legacy VTK files (ParaView) of every snapshot")
+    e_help = ("write every snapshot as an XML .vtu file plus a .pvd time series (ParaView, "
+              "pyvista, meshio); run.h5 itself opens in ParaView 5.12+ as VTKHDF")
+    e = sub.add_parser("export", help=e_help, description=e_help + ". Fields (SI, stress "
+                       "tension positive): displacement, velocity, stress, von_mises, damage, "
+                       "plastic_strain, fail_mode.")
     e.add_argument("run", help="RUN.h5")
     e.add_argument("--out", help="folder (default: beside the run file)")
     e.set_defaults(func=_cmd_export)

@@ -1,9 +1,7 @@
 """Tests of rocksph_jax.io on synthetic data (no solver run): CSV and HDF5 round trips, atomic
-writes, legacy VTK export, the experimental-curve reader and its error messages."""
+writes, the experimental-curve reader and its error messages (VTK outputs: test_vtk_series)."""
 
 from __future__ import annotations
-
-import json
 
 import h5py
 import numpy as np
@@ -26,8 +24,10 @@ def synthetic_snapshot(step: int = 100, t: float = 1e-4, seed: int = 0) -> dict:
     u = np.column_stack([2e-4 * (X0[:, 0] - 0.025), -1e-3 * X0[:, 1]]) * (step / 100)
     stress = rng.normal(0.0, 1e6, (n, 4))
     stress[:, 1] -= 30e6
+    v = u * (0.2 / 0.1) + rng.normal(0.0, 1e-3, (n, 2))  # m/s
     return {
-        "step": step, "time_s": t, "positions": X0 + u, "displacement": u, "stress": stress,
+        "step": step, "time_s": t, "positions": X0 + u, "displacement": u, "velocity": v,
+        "stress": stress,
         "damage": rng.uniform(0, 1, n) ** 4, "plastic_strain": rng.uniform(0, 1e-3, n),
         "fail_mode": rng.integers(0, 3, n).astype(np.int32),
     }
@@ -112,12 +112,16 @@ def test_synthetic_hdf5_round_trip(tmp_path):
         assert f["config"]["flaws"]["0001"].attrs["angle_deg"] == 30.0
         assert f["config"]["specimen"].attrs["width_mm"] == 50.0
         assert f["params"]["cohesion_pa"].attrs["unit"] == "Pa"
+        assert f.attrs["format_version"] == 2
         g = f["VTKHDF"]
-        assert g.attrs["Type"] == b"UnstructuredGrid" and list(g.attrs["Version"]) == [1, 0]
-        n = len(snaps[1]["positions"])
-        assert g["Points"].shape == (n, 3) and g["Offsets"].shape == (n + 1,)
-        np.testing.assert_array_equal(g["PointData"]["damage"][()], snaps[1]["damage"])
-        assert g["FieldData"]["TimeValue"][0] == 2e-4
+        assert g.attrs["Type"] == b"UnstructuredGrid" and list(g.attrs["Version"]) == [2, 0]
+        n0, n1 = (len(s["positions"]) for s in snaps)
+        assert g["Points"].shape == (n0 + n1, 3) and g["Offsets"].shape == (n0 + n1 + 2,)
+        assert g["Steps"].attrs["NSteps"] == 2
+        np.testing.assert_array_equal(g["Steps"]["Values"][()], [1e-4, 2e-4])
+        np.testing.assert_array_equal(g["Steps"]["PointOffsets"][()], [0, n0])
+        np.testing.assert_array_equal(g["PointData"]["damage"][n0:], snaps[1]["damage"])
+        np.testing.assert_array_equal(g["FieldData"]["Step"][()], [100, 200])
 
 
 def test_synthetic_update_run_appends_and_replaces(tmp_path):
@@ -130,8 +134,9 @@ def test_synthetic_update_run_appends_and_replaces(tmp_path):
     assert [s["step"] for s in run["snapshots"]] == [100, 300]
     assert len(run["curve"]["axial_strain"]) == 20
     np.testing.assert_array_equal(run["restart"]["x"], np.ones(3))
-    with h5py.File(path) as f:
-        assert f["VTKHDF"]["FieldData"]["Step"][0] == 300
+    with h5py.File(path) as f:  # the VTKHDF time series grew by the appended step
+        np.testing.assert_array_equal(f["VTKHDF"]["FieldData"]["Step"][()], [100, 300])
+        np.testing.assert_array_equal(f["VTKHDF"]["Steps"]["Values"][()], [1e-4, 3e-4])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.h5"]
 
 
@@ -176,28 +181,6 @@ def test_read_run_rejects_foreign_file(tmp_path):
         f["a"] = 1
     with pytest.raises(ValueError, match="not a rocksph_jax run file"):
         io.read_run(tmp_path / "x.h5")
-
-
-def test_synthetic_legacy_vtk_export_parses(tmp_path):
-    snaps = [synthetic_snapshot(100, 1e-4, 0), synthetic_snapshot(200, 2e-4, 1)]
-    paths = io.export_vtk({"snapshots": snaps}, tmp_path / "vtk")
-    assert [p.name for p in paths] == ["snapshot_000000.vtk", "snapshot_000001.vtk"]
-    lines = paths[1].read_text().splitlines()
-    n = len(snaps[1]["positions"])
-    assert lines[0] == "# vtk DataFile Version 3.0"
-    assert lines[2:4] == ["ASCII", "DATASET POLYDATA"]
-    i = lines.index(f"POINTS {n} double")
-    pts = np.array([[float(v) for v in ln.split()] for ln in lines[i + 1:i + 1 + n]])
-    np.testing.assert_array_equal(pts[:, :2], snaps[1]["positions"])
-    assert f"VERTICES {n} {2 * n}" in lines and f"POINT_DATA {n}" in lines
-    j = lines.index("SCALARS damage double 1")
-    dmg = np.array([float(v) for v in lines[j + 2:j + 2 + n]])
-    np.testing.assert_array_equal(dmg, snaps[1]["damage"])
-    k = lines.index("SCALARS fail_mode int 1")
-    np.testing.assert_array_equal([int(v) for v in lines[k + 2:k + 2 + n]], snaps[1]["fail_mode"])
-    assert "VECTORS displacement double" in lines and "TENSORS stress double" in lines
-    series = json.loads((tmp_path / "vtk" / "snapshot.vtk.series").read_text())
-    assert [f["time"] for f in series["files"]] == [1e-4, 2e-4]
 
 
 # ----------------------------------------------------------------------------- lab curves
