@@ -71,8 +71,10 @@ def _hdf_step(r: vtk.vtkHDFReader, step: int):
 
 
 def test_vtkhdf_time_series_vtk_and_pyvista(tmp_path):
-    snaps = _snaps()
-    path = io.write_run(tmp_path / "run.h5", synthetic_meta(), synthetic_curve(), snaps, None)
+    snaps = _snaps()  # two written by write_run, the third appended in place by update_run
+    path = io.write_run(tmp_path / "run.h5", synthetic_meta(), synthetic_curve(), snaps[:2],
+                        None)
+    io.append_snapshot(path, snaps[2])
     r = _hdf_reader(path)
     assert r.GetNumberOfSteps() == 3
     times = r.GetOutputInformation(0).Get(vtk.vtkStreamingDemandDrivenPipeline.TIME_STEPS())
@@ -130,17 +132,30 @@ def test_vtu_pvd_export_meshio_pyvista_vtk(tmp_path, binary):
     _check_arrays(series.read()[0].point_data.__getitem__, snaps[2])
 
 
+def _as_format_1(path: Path) -> None:
+    """Turn a run file into what format 1 wrote: no velocity, /VTKHDF 1.0 of the last snapshot
+    (its datasets left out: only the version matters to the writer)."""
+    with h5py.File(path, "r+") as f:
+        f.attrs["format_version"] = 1
+        for g in f["snapshots"].values():
+            del g["velocity"]
+        del f["VTKHDF"]
+        f.create_group("VTKHDF").attrs["Version"] = np.array([1, 0], dtype=np.int64)
+
+
 def test_format_1_snapshots_without_velocity(tmp_path):
     """Run files of format 1 have no velocity: read_run leaves it out, the VTK outputs carry it
     as NaN for those snapshots (left out when no snapshot has one), an append rebuilds the
-    series."""
+    one-step /VTKHDF as the whole series."""
     old = [{k: v for k, v in s.items() if k != "velocity"} for s in _snaps(2)]
     path = io.write_run(tmp_path / "run.h5", synthetic_meta(), synthetic_curve(), old, None)
+    with h5py.File(path, "r") as f:
+        assert "velocity" not in f["VTKHDF"]["PointData"]
+    path = io.write_run(tmp_path / "run.h5", synthetic_meta(), synthetic_curve(), _snaps(2), None)
+    _as_format_1(path)
     assert all("velocity" not in s for s in io.read_run(path)["snapshots"])
     m = meshio.read(io.export_vtk(io.read_run(path), tmp_path / "a")[0])
     assert set(m.point_data) == FIELDS - {"velocity"}
-    with h5py.File(path, "r") as f:
-        assert "velocity" not in f["VTKHDF"]["PointData"]
     new = synthetic_snapshot(300, 3e-4, 5)
     io.append_snapshot(path, new)
     r = _hdf_reader(path)
