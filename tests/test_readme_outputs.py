@@ -1,6 +1,8 @@
 """The README's "Reading the outputs" snippets run as written on a small run's folder."""
 
+import os
 import re
+import sys
 from pathlib import Path
 
 import pytest
@@ -29,12 +31,14 @@ def run_dir(tmp_path_factory):
 
 def test_the_section_has_the_snippets():
     codes = _snippets()
-    assert len(codes) >= 3
+    assert len(codes) == 4
     assert any("pd.read_csv" in c for c in codes) and any("h5py" in c for c in codes)
 
 
-@pytest.mark.parametrize("index", range(3))
-def test_snippet_runs(run_dir, index, capsys):
+@pytest.mark.parametrize("index", range(4))
+def test_snippet_runs(run_dir, index, capsys, monkeypatch):
     code = _snippets()[index].replace("runs/default", str(run_dir))
+    # `rocksph` of this interpreter (the test may run outside an activated venv)
+    monkeypatch.setenv("PATH", os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"])
     exec(compile(code, f"README snippet {index}", "exec"), {})
     assert capsys.readouterr().out.strip()  # each snippet prints what it read
