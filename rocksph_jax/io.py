@@ -611,7 +611,7 @@ def read_experimental_curve(
             if ln.strip() and not ln.lstrip().startswith("#")]
     if not rows:
         raise ValueError(f"{path}: no data rows (empty file or only comments)")
-    cols = (0, 1)
+    cols, named = (0, 1), False
     first_line, first = rows[0]
     numeric = [bool(_NUM.match(s)) for s in first]
     if any(numeric) and not all(numeric):
@@ -623,6 +623,7 @@ def read_experimental_curve(
         names = [s.strip().strip('"').lower() for s in first]
         if "axial_strain" in names and "axial_stress_mpa" in names:
             cols = (names.index("axial_strain"), names.index("axial_stress_mpa"))
+            named = True
         elif len(first) != 2:
             raise ValueError(f"{path}: header line {first_line} has {len(first)} columns {first};"
                              " name them axial_strain, axial_stress_MPa or give exactly 2")
@@ -635,7 +636,7 @@ def read_experimental_curve(
         if len(fields) < 2:
             raise ValueError(f"{path}: line {line_no} has {len(fields)} column(s); expected 2 "
                              "(axial_strain, axial_stress_MPa)")
-        if cols == (0, 1) and len(fields) > 2:
+        if not named and len(fields) > 2:
             raise ValueError(f"{path}: line {line_no} has {len(fields)} columns; expected 2, or a "
                              "header naming axial_strain and axial_stress_MPa")
         for k, (c, label) in enumerate(zip(cols, labels, strict=True)):

@@ -71,3 +71,23 @@ def test_experiment_cases_build():
     cheng = config.resolve_case(cheng2018.case(angle_deg=30.0))
     assert "ASSUMED" in cheng["meta"]["description"]
     assert cheng["flaws"][0]["angle_deg"] == 30.0
+
+
+def test_run_curve_round_trips_through_calibrate(tmp_path, capsys):
+    """`rocksph run` writes stress_strain.csv (8 named columns); `rocksph calibrate --curve` on
+    it must accept it and, fitted from the case's own values, stay at zero loss."""
+    from rocksph_jax import cli as rocksph_cli
+
+    sets = [a for s in make_synthetic.TINY_SETS for a in ("--set", s)]
+    run_dir = tmp_path / "run"
+    assert rocksph_cli.main(["run", str(make_synthetic.EXAMPLE), *sets, "--out", str(run_dir),
+                             "--quiet", "--no-figures", "--snapshots", "2"]) == 0
+    curve = run_dir / "stress_strain.csv"
+    assert len(curve.read_text().splitlines()[-1].split(",")) == 8
+    out = tmp_path / "fit"
+    assert rocksph_cli.main(["calibrate", str(make_synthetic.EXAMPLE), "--curve", str(curve),
+                             "--fit", "cohesion_MPa", "--iterations", "1", "--no-figures",
+                             "--out", str(out), *sets]) == 0
+    res = json.loads((out / "fit.json").read_text())
+    assert res["parameters"]["cohesion_MPa"] == pytest.approx(15.0, rel=1e-3)
+    assert res["loss_terms"]["nrmse"] < 1e-3

@@ -259,3 +259,18 @@ def test_experimental_bad_unit_and_percent_warning(tmp_path):
         io.read_experimental_curve(p, "permille")
     with pytest.warns(UserWarning, match="strain_unit='percent'"):
         io.read_experimental_curve(p, "fraction")
+
+
+def test_experimental_reads_the_projects_own_curve_csv(tmp_path):
+    """A run / study point `stress_strain.csv` (8 named columns, axial_strain and
+    axial_stress_MPa first) is a valid `--curve`: the named header picks the columns."""
+    path = io.write_curve_csv(tmp_path / "stress_strain.csv", synthetic_curve(), synthetic_meta())
+    e, s = io.read_experimental_curve(path)
+    np.testing.assert_array_equal(e, synthetic_curve()["axial_strain"])
+    np.testing.assert_array_equal(s, synthetic_curve()["axial_stress_MPa"])
+    # the same columns named in another order still pick by name
+    p = _write(tmp_path, "lateral_strain,axial_stress_MPa,axial_strain\n0,0,0\n-1,6,0.1\n"
+               "-2,11,0.2\n")
+    e, s = io.read_experimental_curve(p, "percent")
+    np.testing.assert_allclose(e, [0, 0.001, 0.002])
+    np.testing.assert_allclose(s, [0, 6, 11])
