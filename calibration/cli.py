@@ -7,11 +7,20 @@ values come from the case (or `--start NAME=VALUE`, user units). The run is the 
 `loading.final_strain` set to the end of the measured curve (or `--final-strain`). A hard-switch
 case (model.sharpness = 0) is calibrated with the smooth model `--sharpness` (default 30).
 
-Writes into --out: fit.json (parameters, start values, units, loss history, convergence,
-iterations, loss terms, sensitivity, correlation matrix, Laplace standard deviations), the fit
-state file fit_state.json (resume with --resume), and the figures fit_curve.png,
-loss_history.png, parameter_traces.png, sensitivity.png. Wired into `rocksph` as `calibrate`;
-also runnable as `python -m calibration.cli`.
+The stations (and the run) end shortly after the curve's main drop (`--window auto`, see
+calibration/parts.py) or cover the whole curve (`--window full`). `--joint
+'CASE.toml;CURVE.csv;SECTION.KEY=VALUE'` adds curves that share the fitted parameters (another
+loading rate, flaw angle or an intact twin), each with its own case and overrides.
+
+Prints and writes report.txt: the table (value, std or 'unbounded', 3-sigma interval, start,
+bounds, at-bound flag), chi^2 and reduced chi^2, the correlation matrix, the parameter
+combinations the data determine and the warnings (calibration/report.py). Writes into --out:
+fit.json (all of that, the status 'converged' / 'stalled' / 'iteration limit', the loss
+history, loss terms, sensitivity, the command line, every --set, the resolved case(s) and the
+versions), fitted_case.toml (`rocksph run` of it reproduces the fitted curve; one per --joint
+curve), the fit state file fit_state.json (resume with --resume), and the figures fit_curve.png,
+loss_history.png, parameter_traces.png, sensitivity.png, residuals.png. Wired into `rocksph`
+as `calibrate`; also runnable as `python -m calibration.cli`.
 """
 
 from __future__ import annotations
@@ -68,6 +77,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts")
     p.add_argument("--resume", action="store_true",
                    help="continue from DIR/fit_state.json (same options)")
+    p.add_argument("--window", choices=("auto", "full"), default="auto",
+                   help="stations (and the run) end shortly after the curve's main drop "
+                        "(auto, default) or cover the whole curve (full)")
+    p.add_argument("--joint", action="append", default=[],
+                   metavar="'CASE.toml;CURVE.csv[;SECTION.KEY=VALUE...]'",
+                   help="another curve sharing the fitted parameters, with its own case file "
+                        "and --set overrides (after the common --set; repeatable)")
     p.add_argument("--no-figures", action="store_true", help="write fit.json only")
     p.add_argument("--out", default=None, help="output folder (default calibrations/<case>)")
     p.set_defaults(func=main_calibrate)
@@ -113,13 +129,65 @@ def _check_args(args: argparse.Namespace) -> None:
                          "(0, 0.2]")
 
 
+def _command(args: argparse.Namespace) -> list[str]:
+    """The calibration as an explicit `rocksph calibrate` command line (every option given)."""
+    cmd = ["rocksph", "calibrate", str(args.case)]
+    for key, val in vars(args).items():
+        opt = "--" + key.replace("_", "-")
+        if key in ("case", "func", "command") or val is None or val is False:
+            continue
+        if val is True:
+            cmd.append(opt)
+        elif isinstance(val, list):
+            cmd += [a for v in val for a in (opt, str(v))]
+        else:
+            cmd += [opt, str(val)]
+    return cmd
+
+
+def _parse_joint(text: str) -> tuple[str, str, list[str]]:
+    """'CASE.toml;CURVE.csv[;SECTION.KEY=VALUE...]' -> (case, curve, sets)."""
+    items = [s.strip() for s in text.split(";")]
+    if len(items) < 2 or not items[0] or not items[1]:
+        raise ValueError(f"--joint {text!r}: expected 'CASE.toml;CURVE.csv[;SECTION.KEY=VALUE"
+                         "...]'")
+    return items[0], items[1], [s for s in items[2:] if s]
+
+
+def _build(args: argparse.Namespace, specs, starts):
+    from calibration import parts
+
+    kw = dict(strain_unit=args.strain_unit, starts=starts, sharpness=args.sharpness,
+              n_stations=args.stations, window=args.window, mode=args.mode)
+    out = [parts.build_part(args.case, args.curve, args.set, specs,
+                            final_strain=args.final_strain, **kw)]
+    for text in args.joint:
+        case, curve, sets = _parse_joint(text)
+        out.append(parts.build_part(case, curve, [*args.set, *sets], specs, **kw))
+    return out
+
+
+def _run_fit(args, problem, z0, out: Path, names):
+    from calibration import fit
+
+    def progress(i: int, info: dict) -> None:
+        vals = ", ".join(f"{n}={v:.5g}" for n, v in zip(names, info["values"], strict=True))
+        print(f"  iteration {i}: loss {info['loss']:.4e}  {vals}", flush=True)
+
+    kw = dict(method=args.method, iterations=args.iterations,
+              learning_rate=args.learning_rate, resume=args.resume, callback=progress)
+    if args.multi_start == 1:
+        best = fit.fit(problem, z0, state_file=out / "fit_state.json", **kw)
+        return best, [best]
+    starts = fit.random_starts(z0, args.multi_start, args.spread, args.seed)
+    return fit.multi_start(problem, starts, state_file=out / "fit_state.json", **kw)
+
+
 def main_calibrate(args: argparse.Namespace) -> int:
     """Run the calibration described by parsed arguments; returns the exit status (0)."""
     _check_args(args)
-    import jax
-
-    from calibration import analysis, curves, fit, losses, plots, transforms
-    from rocksph_jax import config, integrate
+    from calibration import analysis, fit, losses, plots, report, transforms
+    from rocksph_jax import config
     from rocksph_jax.io import atomic_path
 
     specs = transforms.specs([n for n in args.fit.split(",") if n.strip()])
@@ -128,97 +196,92 @@ def main_calibrate(args: argparse.Namespace) -> int:
     if unknown:
         raise ValueError(f"--start {unknown}: not among the fitted parameters "
                          f"{[s.name for s in specs]}")
-    e_meas, s_meas = curves.load_curve(args.curve, args.strain_unit)
-    # the curve's last strain, a hair less so that rounding in the file cannot add a record
-    final = (args.final_strain if args.final_strain is not None
-             else float(np.max(e_meas)) * (1.0 - 1e-6))
-    sets = list(args.set) + [f"loading.final_strain={final!r}"]
-    sets += [f"{transforms.spec(k).section}.{k}={v!r}" for k, v in starts.items()]
-    case = config.load_case(args.case, sets)
-    sharp = args.sharpness
-    if sharp is None:
-        sharp = case["model"]["sharpness"] or DEFAULT_SHARPNESS
-    case["model"]["sharpness"] = float(sharp)
-    if case["numerics"]["dtype"] == "float64" and not jax.config.jax_enable_x64:
-        jax.config.update("jax_enable_x64", True)
-    setup = config.build(case)
-    model, params = setup.model, setup.params
-    state = integrate.initial_state(model, params, setup.particles.X0,
-                                    setup.particles.edge_weight)
-    rec = curves.record_strains(model, params, setup.n_steps)
-    lo, hi = curves.common_range(e_meas, rec)
-    stations = curves.make_stations(curves.station_grid(lo, hi, args.stations), rec)
-    meas_st = curves.resample(e_meas, s_meas, stations.strain)
-    target = losses.make_target(stations.strain, meas_st)
-    problem = fit.Problem(model, params, state, setup.n_steps, specs, stations, target,
-                          mode=args.mode)
-    x0 = transforms.params_value(params, specs)
+    parts = _build(args, specs, starts)
+    problem = parts[0].problem if len(parts) == 1 else fit.JointProblem(
+        tuple(p.problem for p in parts))
+    case = parts[0].case
+    x0 = transforms.params_value(parts[0].setup.params, specs)
     z0 = problem.latent(x0)
     out = Path(args.out or f"calibrations/{case['meta']['name']}")
     out.mkdir(parents=True, exist_ok=True)
-    print(f"calibrate '{case['meta']['name']}': {setup.particles.n} particles, "
-          f"{setup.n_steps} steps to strain {final:.5g}, sharpness {sharp:g}, "
-          f"{stations.n} stations, fit {problem.names} by {args.method} ({args.mode} mode)")
-
-    def progress(i: int, info: dict) -> None:
-        vals = ", ".join(f"{n}={v:.5g}" for n, v in zip(problem.names, info["values"],
-                                                         strict=True))
-        print(f"  iteration {i}: loss {info['loss']:.4e}  {vals}", flush=True)
-
-    kw = dict(method=args.method, iterations=args.iterations,
-              learning_rate=args.learning_rate, resume=args.resume, callback=progress)
-    start_list = fit.random_starts(z0, args.multi_start, args.spread, args.seed)
-    if args.multi_start == 1:
-        best = fit.fit(problem, z0, state_file=out / "fit_state.json", **kw)
-        all_results = [best]
-    else:
-        best, all_results = fit.multi_start(problem, start_list,
-                                            state_file=out / "fit_state.json", **kw)
+    for p in parts:
+        print(f"calibrate '{p.case['meta']['name']}' on {Path(p.curve_path).name}: "
+              f"{p.setup.particles.n} particles, {p.setup.n_steps} steps to strain "
+              f"{p.final_strain:.5g}, sharpness {p.case['model']['sharpness']:g}, "
+              f"{p.problem.stations.n} stations up to {p.problem.stations.strain[-1]:.5g}")
+    print(f"fit {problem.names} by {args.method} ({args.mode} mode)")
+    best, all_results = _run_fit(args, problem, z0, out, problem.names)
+    r, Jz, _, _ = problem.outputs_jacobian(best.z)
+    rep = report.uncertainty(specs, best.z, r, Jz)
     info = analysis.analyse(problem, best.z)
-    y_fit, e_fit, s_fit = problem.curve(best.z)
-    y_start, e_start, s_start = problem.curve(z0)
-    terms = losses.loss_terms(y_fit, target, problem.weights)
     result = {
         "parameters": dict(zip(problem.names, best.values.tolist(), strict=True)),
         "start": dict(zip(problem.names, x0.tolist(), strict=True)),
         "units": {s.name: s.unit for s in specs},
         "bounds": {s.name: [s.lo, s.hi] for s in specs},
+        "std": dict(zip(problem.names, rep["std"], strict=True)),
+        "interval_3sigma": dict(zip(problem.names, rep["interval"], strict=True)),
+        "at_bound": dict(zip(problem.names, rep["at_bound"], strict=True)),
+        "warnings": rep["warnings"], "chi2": rep["chi2"], "redchi": rep["redchi"],
+        "dof": rep["dof"], "report": rep,
         "loss_history": best.history["loss"],
         "parameter_history": best.history["values"],
-        "converged": bool(best.converged),
-        "message": best.message,
-        "iterations": best.iterations,
-        "loss": best.loss,
-        "loss_terms": terms,
-        "loss_weights": problem.weights.as_dict(),
-        "method": args.method, "mode": args.mode, "sharpness": float(sharp),
+        "converged": bool(best.converged), "status": best.status, "message": best.message,
+        "iterations": best.iterations, "loss": best.loss,
+        "loss_weights": problem.problems[0].weights.as_dict(),
+        "method": args.method, "mode": args.mode,
+        "sharpness": float(case["model"]["sharpness"]),
         "laplace_std": dict(zip(problem.names, info["laplace_std"], strict=True)),
-        "correlation": info["correlation"],
+        "correlation": rep["correlation"],
         "sensitivity": info,
-        "stations": {"strain": stations.strain.tolist(), "measured_stress_MPa":
-                     (meas_st / 1e6).tolist(), "fitted_stress_MPa": (y_fit / 1e6).tolist()},
-        "multi_start": [{"start": dict(zip(problem.names, r.history["values"][0], strict=True)),
-                         "parameters": dict(zip(problem.names, r.values.tolist(), strict=True)),
-                         "loss": r.loss, "converged": r.converged} for r in all_results],
-        "case": str(args.case), "curve": str(args.curve), "strain_unit": args.strain_unit,
-        "run": {"particles": setup.particles.n, "n_steps": setup.n_steps, "dt_s": setup.dt_s,
-                "final_strain": final},
+        "multi_start": [{"start": dict(zip(problem.names, q.history["values"][0], strict=True)),
+                         "parameters": dict(zip(problem.names, q.values.tolist(), strict=True)),
+                         "loss": q.loss, "status": q.status} for q in all_results],
+        **report.provenance(_command(args), list(args.set)), "argv": list(sys.argv),
+        "curves": [], "case": str(args.case), "curve": str(args.curve),
+        "strain_unit": args.strain_unit, "resolved_case": case,
     }
+    files = [out / "fit.json"]
+    for k, p in enumerate(parts):
+        pb = p.problem
+        y_fit, e_fit, s_fit = pb.curve(best.z)
+        fitted = report.fitted_case(p.case, specs, best.values)
+        toml = out / ("fitted_case.toml" if k == 0 else f"fitted_case_{k}.toml")
+        with atomic_path(toml) as tmp:
+            tmp.write_text(config.case_to_toml(fitted), encoding="utf-8")
+        files.append(toml)
+        result["curves"].append({
+            "case": p.case_path, "curve": p.curve_path, "sets": list(p.sets),
+            "resolved_case": p.case, "fitted_case_toml": toml.name,
+            "loss_terms": losses.loss_terms(y_fit, pb.target, pb.weights),
+            "run": {"particles": p.setup.particles.n, "n_steps": p.setup.n_steps,
+                    "dt_s": p.setup.dt_s, "final_strain": p.final_strain},
+            "stations": {"strain": pb.stations.strain.tolist(),
+                         "measured_stress_MPa": (p.station_stress / 1e6).tolist(),
+                         "fitted_stress_MPa": (y_fit / 1e6).tolist()}})
+        if not args.no_figures:
+            sub = out if k == 0 else out / f"curve_{k}"
+            sub.mkdir(exist_ok=True)
+            _, e_st, s_st = pb.curve(z0)
+            files += plots.plot_all(
+                sub, measured=(p.measured[0], p.measured[1] / 1e6),
+                curves=[(e_st, s_st / 1e6, "start"), (e_fit, s_fit / 1e6, "fitted")],
+                stations=(pb.stations.strain, p.station_stress / 1e6, y_fit / 1e6),
+                history=best.history, names=problem.names, units=[s.unit for s in specs],
+                analysis=info, title=f"{p.case['meta']['name']}: {Path(p.curve_path).name}")
+    first = result["curves"][0]
+    result.update(loss_terms=first["loss_terms"], stations=first["stations"], run=first["run"])
     with atomic_path(out / "fit.json") as tmp:
         tmp.write_text(json.dumps(_jsonable(result), indent=1))
-    files = [out / "fit.json"]
-    if not args.no_figures:
-        files += plots.plot_all(
-            out, measured=(e_meas, s_meas / 1e6),
-            curves=[(e_start, s_start / 1e6, "start"), (e_fit, s_fit / 1e6, "fitted")],
-            stations=(stations.strain, meas_st / 1e6), history=best.history,
-            names=problem.names, units=[s.unit for s in specs], analysis=info,
-            title=f"{case['meta']['name']}: {Path(args.curve).name}")
-    vals = ", ".join(f"{n} = {v:.5g} +- {sd:.2g} {u}" for n, v, sd, u in zip(
-        problem.names, best.values, info["laplace_std"], [s.unit for s in specs], strict=True))
-    print(f"{'converged' if best.converged else 'not converged'} ({best.message}) after "
-          f"{best.iterations} iterations: loss {best.loss:.4e}, NRMSE {terms['nrmse']:.4f}; {vals}")
-    print(f"outputs in {out}/: " + ", ".join(p.name for p in files))
+    text = report.format_report(rep, x0, specs)
+    with atomic_path(out / "report.txt") as tmp:
+        tmp.write_text(text + "\n", encoding="utf-8")
+    files.append(out / "report.txt")
+    print(f"{best.status} ({best.message}) after {best.iterations} iterations: loss "
+          f"{best.loss:.4e}, NRMSE " + ", ".join(f"{c['loss_terms']['nrmse']:.4f}"
+                                                   for c in result["curves"]))
+    print(text)
+    print(f"outputs in {out}/: " + ", ".join(str(p.relative_to(out)) for p in files))
     return 0
 
 

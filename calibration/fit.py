@@ -55,10 +55,21 @@ class FitResult:
     history: dict[str, list]
     message: str = ""
 
+    @property
+    def status(self) -> str:
+        """'converged', 'stalled' (no step decreased the loss: not a convergence test),
+        'iteration limit' or 'failed' (a non-finite loss or gradient)."""
+        if self.converged:
+            return "converged"
+        if self.message.startswith("stalled"):
+            return "stalled"
+        return "iteration limit" if self.message == "iteration limit" else "failed"
+
     def as_dict(self) -> dict[str, Any]:
         return {"names": self.names, "z": self.z.tolist(), "values": self.values.tolist(),
-                "loss": self.loss, "converged": self.converged, "iterations": self.iterations,
-                "history": self.history, "message": self.message}
+                "loss": self.loss, "converged": self.converged, "status": self.status,
+                "iterations": self.iterations, "history": self.history,
+                "message": self.message}
 
 
 def _write_state(path: str | os.PathLike, payload: dict[str, Any]) -> None:
@@ -154,8 +165,10 @@ def fit(problem: Problem, z0: np.ndarray, *, method: Literal["adam", "lm"] = "ad
     Adam (`optimizer`, default `optax.adam(learning_rate)`, in latent units) or
     Levenberg-Marquardt (`lm_lambda` initial damping, Marquardt diagonal scaling, needs the
     residual Jacobian: forward mode recommended). Converged: loss <= atol, or a relative loss
-    decrease < ftol `patience` times in a row (Adam) / on an accepted step (LM), or an LM step
-    with max |dz| < xtol; `max_step` caps an LM step (latent units). The state file (JSON,
+    decrease < ftol `patience` times in a row (Adam) / on an accepted step (LM), an LM step
+    with max |dz| < xtol, or (LM) residuals orthogonal to the Jacobian to 1e-4 (MINPACK's
+    gtol). An LM fit that no damped step improves is 'stalled' (`FitResult.status`), not
+    converged. `max_step` caps an LM step (latent units). The state file (JSON,
     written atomically after every iteration) lets `resume=True` continue identically (also a
     finished run stopped by the iteration limit, given more `iterations`). Returns the best
     evaluated point.
@@ -211,11 +224,18 @@ def _adam(loop: _Loop, opt, iterations: int, ftol: float, atol: float, patience:
         loop.save()
 
 
+def _cosine(J: np.ndarray, r: np.ndarray) -> float:
+    """MINPACK's gtol measure: max_i |J_i . r| / (|J_i| |r|), 0 at a stationary point."""
+    den = np.linalg.norm(J, axis=0) * max(float(np.linalg.norm(r)), 1e-300)
+    return float(np.max(np.abs(J.T @ r) / np.where(den > 0, den, 1.0)))
+
+
 def _lm(loop: _Loop, iterations: int, ftol: float, xtol: float, atol: float,
-        max_step: float, max_trials: int = 8, stall_tol: float = 1e-3) -> None:
+        max_step: float, gtol: float = 1e-4, max_trials: int = 8) -> None:
     """Levenberg-Marquardt: (J^T J + lam diag(J^T J)) dz = -J^T r, max |dz| capped at
     `max_step` latent units (a trust region); lam / 3 on success, * 4 on failure. When no
-    damped step helps, converged if the last accepted step gained < `stall_tol` (relative)."""
+    damped step helps the fit is 'stalled' (not converged) unless that step was < xtol;
+    converged also when the residual is orthogonal to the Jacobian columns to `gtol`."""
     r, J, _, _ = loop.problem.outputs_jacobian(loop.z)
     while True:
         loss_val = float(r @ r)
@@ -231,6 +251,9 @@ def _lm(loop: _Loop, iterations: int, ftol: float, xtol: float, atol: float,
             loop.message = "iteration limit"
             return
         A, g = J.T @ J, J.T @ r
+        if _cosine(J, r) < gtol:
+            loop.converged, loop.message = True, "gtol"
+            return
         d = np.maximum(np.diag(A), 1e-12 * max(np.max(np.diag(A)), 1e-300))
         accepted = False
         for _ in range(max_trials):
@@ -247,13 +270,13 @@ def _lm(loop: _Loop, iterations: int, ftol: float, xtol: float, atol: float,
                 break
             loop.lam *= 4.0
         if not accepted:
-            # no damped step decreases the loss: a minimum to within the model's roughness if
-            # the last accepted step gained little, else a failure
-            h = loop.hist["loss"]
-            stalled = len(h) > 1 and (h[-2] - h[-1]) <= stall_tol * h[-2]
-            loop.converged = stalled or float(np.max(np.abs(dz))) < xtol
-            loop.message = (f"no decrease after {max_trials} damping increases"
-                            + (" (stalled at a minimum)" if loop.converged else ""))
+            # no damped step decreases the loss: converged only if the last step was already
+            # below xtol; otherwise the fit stalled (a kink of the model's roughness, a valley
+            # floor or a bound), which is not a convergence test and is reported as such
+            loop.converged = float(np.max(np.abs(dz))) < xtol
+            loop.message = ("xtol" if loop.converged else
+                            f"stalled: no decrease after {max_trials} damping increases "
+                            f"(gradient cosine {_cosine(J, r):.2g} > gtol {gtol:g})")
             return
         r, J, _, _ = loop.problem.outputs_jacobian(z_new)
         new = float(r @ r)  # the same run as the trial's, with its derivatives

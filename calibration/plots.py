@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 from rocksph_jax.plotting import new_figure, save_figure
 
 __all__ = ["plot_fit_curve", "plot_loss_history", "plot_parameter_traces", "plot_sensitivity",
-           "plot_all"]
+           "plot_residuals", "plot_all"]
 
 
 def _figure(w: float, h: float) -> Figure:
@@ -133,12 +133,30 @@ def plot_sensitivity(path: str | os.PathLike, analysis: Mapping[str, Any]) -> Pa
     return _save(fig, path)
 
 
+def plot_residuals(path: str | os.PathLike, strain: np.ndarray, measured_mpa: np.ndarray,
+                   fitted_mpa: np.ndarray, title: str | None = None) -> Path:
+    """Measured minus fitted stress (MPa) at the stations (strain fraction, shown in %)."""
+    fig = _figure(6.0, 3.2)
+    ax = fig.add_subplot(1, 1, 1)
+    e = 100.0 * np.asarray(strain)
+    res = np.asarray(measured_mpa) - np.asarray(fitted_mpa)
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    ax.plot(e, res, "o-", ms=3, lw=0.8, color="C3")
+    ax.set_xlabel("axial strain (%)")
+    ax.set_ylabel("measured - fitted (MPa)")
+    ax.set_title(title or "residuals at the stations", fontsize=9)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def plot_all(out_dir: str | os.PathLike, *, measured, curves, stations, history: Mapping,
              names: Sequence[str], units: Sequence[str], analysis: Mapping | None,
              reference: Mapping[str, float] | None = None, title: str | None = None
              ) -> list[Path]:
     """The four figures of a fit into `out_dir`: fit_curve.png, loss_history.png,
-    parameter_traces.png, sensitivity.png (the last only with an analysis)."""
+    parameter_traces.png, sensitivity.png (only with an analysis) and residuals.png (when
+    `stations` also carries the fitted station stress)."""
     out = Path(out_dir)
     paths = [plot_fit_curve(out / "fit_curve.png", measured, curves, stations, title),
              plot_loss_history(out / "loss_history.png", history["loss"]),
@@ -146,4 +164,6 @@ def plot_all(out_dir: str | os.PathLike, *, measured, curves, stations, history:
                                    history["values"], reference)]
     if analysis is not None:
         paths.append(plot_sensitivity(out / "sensitivity.png", analysis))
+    if len(stations) == 3:  # (strain, measured MPa, fitted MPa): the residual plot too
+        paths.append(plot_residuals(out / "residuals.png", *stations))
     return paths

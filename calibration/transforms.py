@@ -29,7 +29,7 @@ from rocksph_jax.state import Params
 
 __all__ = ["ParamSpec", "PARAMETERS", "spec", "specs", "to_latent", "from_latent",
            "from_latent_np", "SpecArrays", "spec_arrays", "apply", "user_to_si", "si_to_user",
-           "latent_slope", "params_value", "parse_assignments"]
+           "latent_slope", "params_value", "parse_assignments", "case_entries"]
 
 Kind = Literal["sigmoid", "softplus", "identity"]
 
@@ -213,6 +213,12 @@ def apply(params: Params, fields: Sequence[str], values_si: jax.Array) -> Params
 def params_value(params: Params, spec_list: Sequence[ParamSpec]) -> np.ndarray:
     """The current user-unit values of the fit parameters in `params` (host, float64)."""
     return np.asarray([si_to_user(s, float(getattr(params, s.field))) for s in spec_list])
+
+
+def case_entries(s: ParamSpec, value: float, case: Mapping) -> dict[str, float]:
+    """The case keys (in section `s.section`) that a fitted value sets: {s.name: value} for a
+    case key."""
+    return {s.name: float(value)}
 
 
 def parse_assignments(items: Sequence[str], allowed: Mapping[str, ParamSpec] = PARAMETERS

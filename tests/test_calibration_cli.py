@@ -6,10 +6,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from calibration import cheng2018, cli, make_synthetic, yang2022
-from rocksph_jax import config
+from rocksph_jax import config, io
 
 DATA = Path(__file__).resolve().parents[1] / "calibration" / "data"
 CURVE = DATA / "synthetic_45deg_curve.csv"
@@ -91,3 +92,22 @@ def test_run_curve_round_trips_through_calibrate(tmp_path, capsys):
     res = json.loads((out / "fit.json").read_text())
     assert res["parameters"]["cohesion_MPa"] == pytest.approx(15.0, rel=1e-3)
     assert res["loss_terms"]["nrmse"] < 1e-3
+    # provenance: command line, every --set, resolved case, versions
+    cmd = res["command_line"]
+    assert cmd[:3] == ["rocksph", "calibrate", str(make_synthetic.EXAMPLE)]
+    assert cmd[cmd.index("--fit") + 1] == "cohesion_MPa" and "--no-figures" in cmd
+    assert res["sets"] == list(make_synthetic.TINY_SETS)
+    assert res["resolved_case"]["specimen"]["dx_mm"] == 1.25
+    assert {"jax", "numpy", "optax", "rocksph_jax", "python"} <= set(res["versions"])
+    text = capsys.readouterr().out
+    assert "reduced chi^2" in text and "3-sigma interval" in text and "at bound" in text
+    assert (out / "report.txt").read_text().startswith("parameter")
+    # the fitted case reproduces the fitted curve under `rocksph run`
+    again = tmp_path / "again"
+    assert rocksph_cli.main(["run", str(out / "fitted_case.toml"), "--out", str(again),
+                             "--quiet", "--no-figures", "--snapshots", "2"]) == 0
+    e, s = io.read_experimental_curve(again / "stress_strain.csv")
+    st = res["stations"]
+    peak = max(st["measured_stress_MPa"])
+    np.testing.assert_allclose(np.interp(st["strain"], e, s), st["fitted_stress_MPa"],
+                               atol=1e-3 * peak)

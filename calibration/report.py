@@ -1,0 +1,209 @@
+"""The fit report: honest intervals, identifiability warnings and the lmfit-style table.
+
+At the fitted latent point z* (the optimiser's own coordinate: a logit of the bounded value,
+close to ln x for a value far below its upper bound) the residual Jacobian J = dr/dz (M, P) is
+well scaled. With the loss read as chi^2 = |r|^2 of residuals of unknown common variance
+(scipy `curve_fit(absolute_sigma=False)`, lmfit `scale_covar=True`), the Laplace covariance in
+z is  C_z = redchi (J^T J)^-1,  redchi = chi^2 / (M - P). A parameter's interval is the image of
+z_i +- level sqrt(C_z,ii) under the transform (asymmetric in physical units, always inside the
+bounds); its std is the delta-method value (dx/dz) sqrt(C_z,ii).
+
+A parameter's interval is reported as unbounded (None) with a warning when
+
+* it is at a bound: |z_i| > AT_BOUND_Z (the sigmoid within 4.5e-5 of the range's end), the
+  Gaussian approximation does not hold there;
+* its correlation with another parameter exceeds CORR_MAX in magnitude (only a combination is
+  determined: see `combinations`);
+* it has a weight > WEAK_WEIGHT in a singular vector of the column-normalised Jacobian whose
+  singular value is below s_max / COND_MAX (the condition number exceeds COND_MAX);
+* it does not change the curve at all (zero Jacobian column).
+
+`combinations` lists the right singular vectors of the Jacobian in the coordinates a user reads
+(d ln x for a positive parameter, d x for one already logarithmic, e.g. log10 k), each with the
+1-sigma width of the data along it: a small singular value names the combination the curve
+cannot see.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from calibration import transforms
+
+__all__ = ["CORR_MAX", "COND_MAX", "AT_BOUND_Z", "WEAK_WEIGHT", "uncertainty", "format_report",
+           "log_coordinate"]
+
+CORR_MAX = 0.99
+COND_MAX = 1e3
+AT_BOUND_Z = 10.0
+WEAK_WEIGHT = 0.3
+
+
+def log_coordinate(spec: transforms.ParamSpec) -> bool:
+    """True where a parameter is itself logarithmic (unit 'log10(...)'): its combinations are
+    read in d x, the others in d ln x."""
+    return spec.unit.startswith("log10")
+
+
+def _at_bound(spec: transforms.ParamSpec, z: float) -> bool:
+    if spec.kind == "sigmoid":
+        return abs(z) > AT_BOUND_Z
+    if spec.kind == "softplus":
+        return z < -AT_BOUND_Z
+    return False
+
+
+def _weak_params(Jz: np.ndarray) -> tuple[float, set[int], np.ndarray]:
+    """(condition number of the column-normalised Jacobian, indices of the parameters in its
+    weak directions, the normalised singular values)."""
+    norms = np.linalg.norm(Jz, axis=0)
+    Jn = Jz / np.where(norms > 0, norms, 1.0)
+    _, sv, vt = np.linalg.svd(Jn, full_matrices=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+    weak: set[int] = set()
+    for s, v in zip(sv, vt, strict=True):
+        if not s > sv[0] / COND_MAX:
+            weak |= {int(i) for i in np.flatnonzero(np.abs(v) > WEAK_WEIGHT)}
+    return cond, weak, sv
+
+
+def _combinations(specs, x: np.ndarray, Jz: np.ndarray, slope: np.ndarray,
+                  redchi: float) -> list[dict[str, Any]]:
+    coord = np.where([log_coordinate(s) for s in specs], 1.0, np.where(x != 0, x, 1.0))
+    Ju = Jz / np.where(slope != 0, slope, 1.0) * coord  # per d ln x (or d x for log params)
+    _, sv, vt = np.linalg.svd(Ju, full_matrices=False)
+    out = []
+    for s, v in zip(sv, vt, strict=True):
+        v = v * np.sign(v[np.argmax(np.abs(v))])
+        terms = [(("d " if log_coordinate(sp) else "d ln ") + sp.name, float(c))
+                 for sp, c in zip(specs, v, strict=True)]
+        out.append({"singular_value": float(s), "vector": {n: c for n, c in terms},
+                    "std": float(math.sqrt(redchi) / s) if s > 0 else math.inf,
+                    "text": " ".join(f"{c:+.3f} {n}" for n, c in terms if abs(c) >= 0.05)})
+    return out
+
+
+def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
+                level: float = 3.0) -> dict[str, Any]:
+    """Intervals, flags and warnings at latent z from residuals r (M,) and dr/dz (M, P).
+
+    Returns (JSON-ready): chi2, redchi, dof, n_residuals, level, condition_number, correlation
+    (P, P), and per parameter (lists in spec order) value, std (user units or None), interval
+    ([lo, hi] at `level` sigma or None), at_bound, flags (reasons); warnings (lines);
+    combinations (see the module doc).
+    """
+    z = np.asarray(z, np.float64)
+    m, p = Jz.shape
+    x = transforms.from_latent_np(specs, z)
+    slope = transforms.latent_slope(specs, z)
+    chi2 = float(r @ r)
+    dof = max(m - p, 1)
+    redchi = chi2 / dof
+    covz = redchi * np.linalg.pinv(Jz.T @ Jz, rcond=1e-15, hermitian=True)
+    sd_z = np.sqrt(np.maximum(np.diag(covz), 0.0))
+    corr = np.clip(covz / np.outer(np.where(sd_z > 0, sd_z, 1.0), np.where(sd_z > 0, sd_z, 1.0)),
+                   -1.0, 1.0)
+    cond, weak, _ = _weak_params(Jz)
+    flags: list[list[str]] = [[] for _ in range(p)]
+    warnings: list[str] = []
+    for i, s in enumerate(specs):
+        if _at_bound(s, z[i]):
+            flags[i].append("at bound")
+            warnings.append(f"{s.name} = {x[i]:.6g} {s.unit} is at a bound of [{s.lo:g}, "
+                            f"{s.hi:g}]: its interval is not determined")
+        if not np.any(Jz[:, i]):
+            flags[i].append("no effect")
+            warnings.append(f"{s.name} does not change the fitted curve: not determined")
+    for i in range(p):
+        for j in range(i + 1, p):
+            if abs(corr[i, j]) > CORR_MAX:
+                for k in (i, j):
+                    flags[k].append(f"|corr| > {CORR_MAX:g}")
+                warnings.append(f"{specs[i].name} and {specs[j].name} are correlated "
+                                f"{corr[i, j]:+.4f} (|corr| > {CORR_MAX:g}): only a combination "
+                                "is determined")
+    if cond > COND_MAX:
+        names = [specs[i].name for i in sorted(weak)]
+        warnings.append(f"Jacobian condition number {cond:.3g} > {COND_MAX:g} (columns "
+                        f"normalised): weakly determined direction(s) in {names}")
+        for i in weak:
+            flags[i].append(f"condition > {COND_MAX:g}")
+    std, interval = [], []
+    for i, s in enumerate(specs):
+        if flags[i]:
+            std.append(None)
+            interval.append(None)
+            continue
+        ends = transforms.from_latent_np((s, s), np.array([z[i] - level * sd_z[i],
+                                                           z[i] + level * sd_z[i]]))
+        std.append(float(abs(slope[i]) * sd_z[i]))
+        interval.append([float(min(ends)), float(max(ends))])
+    return {"names": [s.name for s in specs], "units": [s.unit for s in specs],
+            "values": x.tolist(), "std": std, "interval": interval, "level": level,
+            "at_bound": ["at bound" in f for f in flags], "flags": flags, "warnings": warnings,
+            "chi2": chi2, "redchi": redchi, "dof": dof, "n_residuals": m,
+            "condition_number": cond, "correlation": corr.tolist(),
+            "combinations": _combinations(specs, x, Jz, slope, redchi),
+            "thresholds": {"corr_max": CORR_MAX, "cond_max": COND_MAX,
+                           "at_bound_latent": AT_BOUND_Z, "weak_weight": WEAK_WEIGHT}}
+
+
+def format_report(rep: dict[str, Any], start: np.ndarray, specs) -> str:
+    """The printed table (value, std or 'unbounded', interval, start, bounds, at bound), chi^2,
+    reduced chi^2, the correlation matrix, the combinations and the warnings."""
+    lv = rep["level"]
+    lines = [f"{'parameter':<24}{'value':>12}  {'std':>11}  {f'{lv:g}-sigma interval':<25}"
+             f"{'start':>10}  {'bounds':<16}at bound"]
+    for i, s in enumerate(specs):
+        sd = rep["std"][i]
+        iv = rep["interval"][i]
+        lines.append(f"{s.name:<24}{rep['values'][i]:>12.6g}  "
+                     f"{('unbounded' if sd is None else f'{sd:.3g}'):>11}  "
+                     f"{('unbounded' if iv is None else f'[{iv[0]:.5g}, {iv[1]:.5g}]'):<25}"
+                     f"{start[i]:>10.5g}  {f'[{s.lo:g}, {s.hi:g}]':<16}"
+                     f"{'yes' if rep['at_bound'][i] else 'no'}")
+    lines.append(f"chi^2 {rep['chi2']:.4e}, reduced chi^2 {rep['redchi']:.4e} ({rep['dof']} "
+                 f"degrees of freedom, {rep['n_residuals']} residuals); condition number "
+                 f"{rep['condition_number']:.3g}")
+    lines.append("correlation:")
+    short = [n[:10] for n in rep["names"]]
+    lines.append(" " * 24 + "".join(f"{n:>11}" for n in short))
+    for n, row in zip(rep["names"], rep["correlation"], strict=True):
+        lines.append(f"{n:<24}" + "".join(f"{c:>11.4f}" for c in row))
+    lines.append("combinations the data determine (best first; 1-sigma width along each):")
+    for c in rep["combinations"]:
+        lines.append(f"  +-{c['std']:.3g}: {c['text']}")
+    lines += [f"warning: {w}" for w in rep["warnings"]]
+    return "\n".join(lines)
+
+
+def provenance(argv: list[str], sets: list[str]) -> dict[str, Any]:
+    """Command line (the explicit one that repeats the fit), every --set and the versions
+    (python, jax, jaxlib, numpy, optax, rocksph_jax) for fit.json."""
+    import platform
+
+    import jax
+    import jaxlib
+    import optax
+
+    import rocksph_jax
+
+    return {"command_line": list(argv), "sets": list(sets),
+            "versions": {"python": platform.python_version(), "jax": jax.__version__,
+                         "jaxlib": jaxlib.__version__, "numpy": np.__version__,
+                         "optax": optax.__version__, "rocksph_jax": rocksph_jax.__version__}}
+
+
+def fitted_case(case: dict[str, Any], specs, values: np.ndarray) -> dict[str, Any]:
+    """A copy of the resolved `case` with the fitted values written into their sections (user
+    units): `rocksph run` of its TOML reproduces the fitted curve."""
+    import copy
+
+    out = copy.deepcopy(case)
+    for s, v in zip(specs, values, strict=True):
+        for key, val in transforms.case_entries(s, float(v), out).items():
+            out[s.section][key] = val
+    return out
