@@ -200,7 +200,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
     problem = parts[0].problem if len(parts) == 1 else fit.JointProblem(
         tuple(p.problem for p in parts))
     case = parts[0].case
-    x0 = transforms.params_value(parts[0].setup.params, specs)
+    x0 = transforms.params_value(parts[0].problem.params, specs, parts[0].setup.model)
     z0 = problem.latent(x0)
     out = Path(args.out or f"calibrations/{case['meta']['name']}")
     out.mkdir(parents=True, exist_ok=True)
@@ -245,7 +245,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
     for k, p in enumerate(parts):
         pb = p.problem
         y_fit, e_fit, s_fit = pb.curve(best.z)
-        fitted = report.fitted_case(p.case, specs, best.values)
+        fitted = report.fitted_case(p.case, specs, best.values, pb.params_at(best.z))
         toml = out / ("fitted_case.toml" if k == 0 else f"fitted_case_{k}.toml")
         with atomic_path(toml) as tmp:
             tmp.write_text(config.case_to_toml(fitted), encoding="utf-8")

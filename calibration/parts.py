@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from calibration import curves, fit, losses, transforms
+from calibration import curves, fit, losses, tensile, transforms
 from calibration.cli import DEFAULT_SHARPNESS
 
 __all__ = ["Part", "build_part", "station_window", "DEFAULT_SHARPNESS", "POST_DROP_FRACTION"]
@@ -74,7 +74,9 @@ def build_part(case_path: str | Path, curve_path: str | Path, sets: Sequence[str
     # the run ends at the window (a hair less so that rounding in the file cannot add a record)
     final = final_strain if final_strain is not None else e_end * (1.0 - 1e-6)
     all_sets = list(sets) + [f"loading.final_strain={final!r}"]
-    all_sets += [f"{transforms.spec(k).section}.{k}={v!r}" for k, v in (starts or {}).items()]
+    starts = dict(starts or {})
+    strength = starts.pop("tensile_strength_MPa", None)  # not a case key: sets log10 k below
+    all_sets += [f"{transforms.spec(k).section}.{k}={v!r}" for k, v in starts.items()]
     case = config.load_case(case_path, all_sets)
     sharp = sharpness if sharpness is not None else (case["model"]["sharpness"]
                                                      or DEFAULT_SHARPNESS)
@@ -82,14 +84,18 @@ def build_part(case_path: str | Path, curve_path: str | Path, sets: Sequence[str
     if case["numerics"]["dtype"] == "float64" and not jax.config.jax_enable_x64:
         jax.config.update("jax_enable_x64", True)
     setup = config.build(case)
-    state = integrate.initial_state(setup.model, setup.params, setup.particles.X0,
+    params = setup.params
+    if strength is not None:
+        params = transforms.apply(params, [tensile.FIELD], np.asarray([strength * 1e6]),
+                                  setup.model)
+    state = integrate.initial_state(setup.model, params, setup.particles.X0,
                                     setup.particles.edge_weight)
     rec = curves.record_strains(setup.model, setup.params, setup.n_steps)
     lo, hi = curves.common_range(e_meas[e_meas <= e_end * (1 + 1e-9)], rec)
     stations = curves.make_stations(curves.station_grid(lo, hi, n_stations), rec)
     meas_st = curves.resample(e_meas, s_meas, stations.strain)
     target = losses.make_target(stations.strain, meas_st)
-    problem = fit.Problem(setup.model, setup.params, state, setup.n_steps, tuple(specs),
+    problem = fit.Problem(setup.model, params, state, setup.n_steps, tuple(specs),
                           stations, target, mode=mode)
     return Part(str(case_path), str(curve_path), tuple(sets), case, setup, problem,
                 (e_meas, s_meas), meas_st, final)

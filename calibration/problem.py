@@ -44,7 +44,7 @@ _STATIC = ("model", "n_steps", "fields", "checkpoint")
 def _run_curve(z, sa, params, state, idx, st, *, model, n_steps, fields, checkpoint):
     """(station stress (S,) Pa, origin-extended record strain and stress (R + 1,))."""
     x = transforms.from_latent(sa, z)
-    p = transforms.apply(params, fields, x * sa.si_factor)
+    p = transforms.apply(params, fields, x * sa.si_factor, model)
     _, rec = simulate(model, p, state, n_steps, checkpoint=checkpoint)
     e, s = curves.extended_curve(model, rec)
     return curves.sample(e, s, idx, st), e, s
@@ -75,7 +75,7 @@ _loss_grad_rev = jax.jit(jax.value_and_grad(_loss, has_aux=True), static_argname
 
 def raw_specs(fields: Sequence[str]) -> tuple[ParamSpec, ...]:
     """Identity specs on Params fields (SI values, no transform): z is the SI value itself."""
-    names = {f.name for f in dataclasses.fields(Params)}
+    names = {f.name for f in dataclasses.fields(Params)} | {transforms.tensile.FIELD}
     bad = [f for f in fields if f not in names]
     if bad:
         raise ValueError(f"unknown Params field(s) {bad}; allowed: {sorted(names)}")
@@ -106,7 +106,7 @@ def curve_jacobian(model: Model, params: Params, state: State, n_steps: int,
     """Station stress (S,) Pa and its Jacobian (S, P) w.r.t. the Params `fields` (Pa per SI unit
     of each field), by forward mode or by checkpointed reverse mode."""
     pb = Problem.raw(model, params, state, n_steps, stations, fields, mode)
-    z = np.asarray([float(getattr(params, f)) for f in fields])
+    z = transforms.params_value(params, pb.specs, model)
     return pb.stress_jacobian(z)
 
 
@@ -172,6 +172,11 @@ class Problem:
     def values(self, z) -> np.ndarray:
         """User-unit parameter values of latent z (host float64)."""
         return transforms.from_latent_np(self.specs, z)
+
+    def params_at(self, z) -> Params:
+        """The Params of latent z (host: what a fitted case writes)."""
+        x = jnp.asarray(self.values(z) * [s.si_factor for s in self.specs], self.dtype)
+        return transforms.apply(self.params, self.fields, x, self.model)
 
     def latent(self, values: Sequence[float]) -> np.ndarray:
         return transforms.to_latent(self.specs, values)

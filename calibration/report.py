@@ -197,13 +197,14 @@ def provenance(argv: list[str], sets: list[str]) -> dict[str, Any]:
                          "optax": optax.__version__, "rocksph_jax": rocksph_jax.__version__}}
 
 
-def fitted_case(case: dict[str, Any], specs, values: np.ndarray) -> dict[str, Any]:
+def fitted_case(case: dict[str, Any], specs, values: np.ndarray, params) -> dict[str, Any]:
     """A copy of the resolved `case` with the fitted values written into their sections (user
-    units): `rocksph run` of its TOML reproduces the fitted curve."""
+    units; `params` the fitted Params, for derived keys): `rocksph run` of its TOML reproduces
+    the fitted curve."""
     import copy
 
     out = copy.deepcopy(case)
     for s, v in zip(specs, values, strict=True):
-        for key, val in transforms.case_entries(s, float(v), out).items():
+        for key, val in transforms.case_entries(s, float(v), params).items():
             out[s.section][key] = val
     return out

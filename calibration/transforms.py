@@ -25,7 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rocksph_jax.state import Params
+from calibration import tensile
+from rocksph_jax.state import Model, Params
 
 __all__ = ["ParamSpec", "PARAMETERS", "spec", "specs", "to_latent", "from_latent",
            "from_latent_np", "SpecArrays", "spec_arrays", "apply", "user_to_si", "si_to_user",
@@ -80,6 +81,9 @@ PARAMETERS: dict[str, ParamSpec] = {p.name: p for p in (
     ParamSpec("weibull_log10_k", "weibull_log10_k", "material", "log10(m^-3)", 1.0, 0.0, 100.0),
     ParamSpec("weibull_m", "weibull_m", "material", "1", 1.0, 0.0, 100.0),
     ParamSpec("platen_friction", "platen_friction", "loading", "1", 1.0, 0.0, 2.0),
+    # Grady-Kipp tensile strength at the run's axial strain rate (calibration/tensile.py): sets
+    # weibull_log10_k from it and m, the identifiable form of (log10 k, m)
+    ParamSpec("tensile_strength_MPa", tensile.FIELD, "material", "MPa", 1e6, 0.0, 1000.0),
 )}
 
 
@@ -99,6 +103,9 @@ def specs(names: Sequence[str]) -> tuple[ParamSpec, ...]:
         raise ValueError(f"fit parameters {dup} are given more than once")
     if not names:
         raise ValueError("no fit parameter given: allowed " + ", ".join(PARAMETERS))
+    if {"tensile_strength_MPa", "weibull_log10_k"} <= set(names):
+        raise ValueError("fit parameters tensile_strength_MPa and weibull_log10_k: give one of "
+                         "them (the tensile strength sets log10 k)")
     return tuple(spec(n) for n in names)
 
 
@@ -201,23 +208,39 @@ def si_to_user(s: ParamSpec, x):
     return x / s.si_factor
 
 
-def apply(params: Params, fields: Sequence[str], values_si: jax.Array) -> Params:
-    """`params` with the Params `fields` set to the SI values (P,) (traceable)."""
+def apply(params: Params, fields: Sequence[str], values_si: jax.Array,
+          model: Model | None = None) -> Params:
+    """`params` with the Params `fields` set to the SI values (P,) (traceable). The pseudo
+    field `tensile.FIELD` (needs `model`) sets weibull_log10_k last, from the new m."""
     changes = {}
     for i, f in enumerate(fields):
-        leaf = getattr(params, f)
-        changes[f] = jnp.asarray(values_si[i], leaf.dtype)
-    return params.replace(**changes)
+        if f != tensile.FIELD:
+            changes[f] = jnp.asarray(values_si[i], getattr(params, f).dtype)
+    params = params.replace(**changes)
+    if tensile.FIELD in fields:
+        if model is None:
+            raise ValueError("tensile_strength_MPa: the Model (specimen height) is needed")
+        params = tensile.apply_strength(model, params, values_si[list(fields).index(
+            tensile.FIELD)])
+    return params
 
 
-def params_value(params: Params, spec_list: Sequence[ParamSpec]) -> np.ndarray:
-    """The current user-unit values of the fit parameters in `params` (host, float64)."""
-    return np.asarray([si_to_user(s, float(getattr(params, s.field))) for s in spec_list])
+def params_value(params: Params, spec_list: Sequence[ParamSpec], model: Model | None = None
+                 ) -> np.ndarray:
+    """The current user-unit values of the fit parameters in `params` (host, float64); the
+    tensile strength needs `model`."""
+    def si(s):
+        if s.field == tensile.FIELD:
+            return float(tensile.params_strength_pa(model, params))
+        return float(getattr(params, s.field))
+    return np.asarray([si_to_user(s, si(s)) for s in spec_list])
 
 
-def case_entries(s: ParamSpec, value: float, case: Mapping) -> dict[str, float]:
+def case_entries(s: ParamSpec, value: float, params: Params) -> dict[str, float]:
     """The case keys (in section `s.section`) that a fitted value sets: {s.name: value} for a
-    case key."""
+    case key; the tensile strength sets weibull_log10_k (from `params`, the fitted Params)."""
+    if s.field == tensile.FIELD:
+        return {"weibull_log10_k": float(params.weibull_log10_k)}
     return {s.name: float(value)}
 
 
