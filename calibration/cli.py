@@ -34,9 +34,12 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["add_parser", "main_calibrate", "parse_args", "calibrate_case", "DEFAULT_SHARPNESS"]
+__all__ = ["add_parser", "main_calibrate", "parse_args", "calibrate_case", "DEFAULT_SHARPNESS",
+           "DEFAULT_ITERATIONS", "DEFAULT_SCREEN"]
 
 DEFAULT_SHARPNESS = 30.0
+DEFAULT_ITERATIONS = 20
+DEFAULT_SCREEN = 4
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -56,9 +59,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="start value of a fitted parameter in its case unit (repeatable)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a case key (repeatable)")
-    p.add_argument("--iterations", type=int, default=30, help="optimiser iterations (30)")
-    p.add_argument("--method", choices=("adam", "lm"), default="adam",
-                   help="adam (Optax, default) or lm (Levenberg-Marquardt, forward mode)")
+    p.add_argument("--iterations", type=int, default=DEFAULT_ITERATIONS,
+                   help=f"optimiser iterations ({DEFAULT_ITERATIONS})")
+    p.add_argument("--method", choices=("lm", "adam", "lbfgs"), default="lm",
+                   help="lm (Levenberg-Marquardt on the curve Jacobian, default), adam (Optax) "
+                        "or lbfgs (optax.lbfgs direction, Armijo backtracking)")
+    p.add_argument("--screen", type=int, default=DEFAULT_SCREEN, metavar="K",
+                   help=f"screen K starts (the given one and K-1 random latent perturbations "
+                        f"of --spread) by one forward run each; fit from the best "
+                        f"({DEFAULT_SCREEN}; 1: no screening)")
     p.add_argument("--mode", choices=("forward", "reverse"), default="forward",
                    help="derivatives by jax.jacfwd (default) or checkpointed reverse mode")
     p.add_argument("--learning-rate", type=float, default=0.05,
@@ -118,6 +127,8 @@ def _check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--iterations = {args.iterations} is out of range: allowed >= 0")
     if args.stations < 4:
         raise ValueError(f"--stations = {args.stations} is out of range: allowed >= 4")
+    if args.screen < 1:
+        raise ValueError(f"--screen = {args.screen} is out of range: allowed >= 1")
     if args.multi_start < 1:
         raise ValueError(f"--multi-start = {args.multi_start} is out of range: allowed >= 1")
     if not args.learning_rate > 0:
@@ -161,6 +172,7 @@ def _build(args: argparse.Namespace, specs, starts):
               n_stations=args.stations, window=args.window, mode=args.mode)
     out = [parts.build_part(args.case, args.curve, args.set, specs,
                             final_strain=args.final_strain, **kw)]
+    out[0], specs = parts.share_tensile_rate(out[0], specs)
     for text in args.joint:
         case, curve, sets = _parse_joint(text)
         out.append(parts.build_part(case, curve, [*args.set, *sets], specs, **kw))
@@ -176,11 +188,18 @@ def _run_fit(args, problem, z0, out: Path, names):
 
     kw = dict(method=args.method, iterations=args.iterations,
               learning_rate=args.learning_rate, resume=args.resume, callback=progress)
+    if args.screen > 1 and not (args.resume and (out / "fit_state.json").exists()):
+        cands = fit.random_starts(z0, args.screen, args.spread, args.seed + 1000)
+        losses = [float(np.sum(problem.residuals(c) ** 2)) for c in cands]
+        print("screened starts: loss " + ", ".join(f"{v:.4g}" for v in losses)
+              + f"; fitting from start {int(np.argmin(losses))}")
+        z0 = cands[int(np.argmin(losses))]
     if args.multi_start == 1:
         best = fit.fit(problem, z0, state_file=out / "fit_state.json", **kw)
-        return best, [best]
+        return best, [best], z0
     starts = fit.random_starts(z0, args.multi_start, args.spread, args.seed)
-    return fit.multi_start(problem, starts, state_file=out / "fit_state.json", **kw)
+    best, results = fit.multi_start(problem, starts, state_file=out / "fit_state.json", **kw)
+    return best, results, z0
 
 
 def main_calibrate(args: argparse.Namespace) -> int:
@@ -197,6 +216,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
         raise ValueError(f"--start {unknown}: not among the fitted parameters "
                          f"{[s.name for s in specs]}")
     parts = _build(args, specs, starts)
+    specs = parts[0].problem.specs
     problem = parts[0].problem if len(parts) == 1 else fit.JointProblem(
         tuple(p.problem for p in parts))
     case = parts[0].case
@@ -210,13 +230,14 @@ def main_calibrate(args: argparse.Namespace) -> int:
               f"{p.final_strain:.5g}, sharpness {p.case['model']['sharpness']:g}, "
               f"{p.problem.stations.n} stations up to {p.problem.stations.strain[-1]:.5g}")
     print(f"fit {problem.names} by {args.method} ({args.mode} mode)")
-    best, all_results = _run_fit(args, problem, z0, out, problem.names)
+    best, all_results, z_fit0 = _run_fit(args, problem, z0, out, problem.names)
     r, Jz, _, _ = problem.outputs_jacobian(best.z)
     rep = report.uncertainty(specs, best.z, r, Jz)
     info = analysis.analyse(problem, best.z)
     result = {
         "parameters": dict(zip(problem.names, best.values.tolist(), strict=True)),
         "start": dict(zip(problem.names, x0.tolist(), strict=True)),
+        "screened_start": dict(zip(problem.names, problem.values(z_fit0).tolist(), strict=True)),
         "units": {s.name: s.unit for s in specs},
         "bounds": {s.name: [s.lo, s.hi] for s in specs},
         "std": dict(zip(problem.names, rep["std"], strict=True)),

@@ -154,7 +154,7 @@ class _Loop:
                          self.it, h, self.message)
 
 
-def fit(problem: Problem, z0: np.ndarray, *, method: Literal["adam", "lm"] = "adam",
+def fit(problem: Problem, z0: np.ndarray, *, method: Literal["adam", "lm", "lbfgs"] = "adam",
         iterations: int = 50, optimizer: optax.GradientTransformation | None = None,
         learning_rate: float = 0.05, lm_lambda: float = 1e-2, ftol: float = 1e-6,
         xtol: float = 1e-6, atol: float = 1e-12, patience: int = 3, max_step: float = 1.0,
@@ -173,14 +173,16 @@ def fit(problem: Problem, z0: np.ndarray, *, method: Literal["adam", "lm"] = "ad
     finished run stopped by the iteration limit, given more `iterations`). Returns the best
     evaluated point.
     """
-    if method not in ("adam", "lm"):
-        raise ValueError(f"method = {method!r} is out of range: allowed 'adam' or 'lm'")
+    if method not in ("adam", "lm", "lbfgs"):
+        raise ValueError(f"method = {method!r} is out of range: allowed 'adam', 'lm' or "
+                         "'lbfgs'")
     if iterations < 0:
         raise ValueError(f"iterations = {iterations} is out of range: allowed >= 0")
     loop = _Loop(problem, method, z0, lm_lambda, state_file, callback)
-    opt = optimizer or optax.adam(learning_rate)
+    opt = optimizer or (optax.adam(learning_rate) if method == "adam"
+                        else optax.lbfgs(learning_rate=None, linesearch=None))
     dtype = problem.dtype
-    if method == "adam":
+    if method in ("adam", "lbfgs"):
         loop.opt_state = opt.init(jnp.asarray(loop.z, dtype))
     if resume and state_file is not None and os.path.exists(state_file):
         data = _read_state(state_file, method, problem.names)
@@ -188,12 +190,14 @@ def fit(problem: Problem, z0: np.ndarray, *, method: Literal["adam", "lm"] = "ad
         more = data.get("message") == "iteration limit" and iterations > loop.it
         if data.get("done") and not more:
             return loop.result()
-        if data.get("done") and method == "adam":  # extend a finished run: its last point is
+        if data.get("done") and method != "lm":  # extend a finished run: its last point is
             for v in loop.hist.values():  # evaluated again (same numbers) and updated from
                 v.pop()
             loop.small = max(loop.small - 1, 0)
     if method == "adam":
         _adam(loop, opt, iterations, ftol, atol, patience, dtype)
+    elif method == "lbfgs":
+        _lbfgs(loop, opt, iterations, ftol, atol, patience, dtype, max_step)
     else:
         _lm(loop, iterations, ftol, xtol, atol, max_step)
     loop.save(done=True)
@@ -220,6 +224,50 @@ def _adam(loop: _Loop, opt, iterations: int, ftol: float, atol: float, patience:
         zj = jnp.asarray(loop.z, dtype)
         updates, loop.opt_state = opt.update(jnp.asarray(g, dtype), loop.opt_state, zj)
         loop.z = np.asarray(optax.apply_updates(zj, updates), np.float64)
+        loop.it += 1
+        loop.save()
+
+
+def _lbfgs(loop: _Loop, opt, iterations: int, ftol: float, atol: float, patience: int,
+           dtype, max_step: float, c1: float = 1e-4, max_backtracks: int = 8) -> None:
+    """optax.lbfgs (two-loop recursion, memory 10) for the direction, a host-side Armijo
+    backtracking line search (step halved up to `max_backtracks` times, forward runs only)
+    for its length; max |dz| of a step capped at `max_step`."""
+    while True:
+        loss_val, g, _ = loop.problem.loss_and_grad(loop.z)
+        if not (math.isfinite(loss_val) and np.all(np.isfinite(g))):
+            loop.message = f"non-finite loss or gradient at iteration {loop.it}"
+            return
+        loop.record(loss_val, g)
+        h = loop.hist["loss"]
+        if len(h) > 1:
+            loop.small = loop.small + 1 if abs(h[-2] - h[-1]) <= ftol * max(h[-2], 1e-300) else 0
+        if loss_val <= atol or loop.small >= patience:
+            loop.converged, loop.message = True, "loss <= atol" if loss_val <= atol else "ftol"
+            return
+        if loop.it >= iterations:
+            loop.message = "iteration limit"
+            return
+        zj = jnp.asarray(loop.z, dtype)
+        step, state = opt.update(jnp.asarray(g, dtype), loop.opt_state, zj)
+        step = np.asarray(step, np.float64)
+        big = float(np.max(np.abs(step)))
+        if big > max_step:
+            step = step * (max_step / big)
+        slope, t = float(g @ step), 1.0
+        if not slope < 0:  # not a descent direction: a gradient step of the same length
+            step, slope = -g * (np.linalg.norm(step) / max(np.linalg.norm(g), 1e-300)), 0.0
+            slope = float(g @ step)
+        for _ in range(max_backtracks):
+            new = float(np.sum(loop.problem.residuals(loop.z + t * step) ** 2))
+            if math.isfinite(new) and new <= loss_val + c1 * t * slope:
+                break
+            t *= 0.5
+        else:
+            loop.message = f"stalled: no decrease after {max_backtracks} step halvings"
+            return
+        loop.opt_state = state
+        loop.z = loop.z + t * step
         loop.it += 1
         loop.save()
 

@@ -19,9 +19,10 @@ import numpy as np
 from calibration import curves, fit, losses, tensile, transforms
 from calibration.cli import DEFAULT_SHARPNESS
 
-__all__ = ["Part", "build_part", "station_window", "DEFAULT_SHARPNESS", "POST_DROP_FRACTION"]
+__all__ = ["Part", "build_part", "station_window", "share_tensile_rate", "DEFAULT_SHARPNESS",
+           "POST_DROP_FRACTION"]
 
-# stations end this fraction of the pre-drop strain range after the main drop (auto window)
+# the auto window ends at the main drop's strain times (1 + POST_DROP_FRACTION)
 POST_DROP_FRACTION = 0.15
 
 
@@ -99,3 +100,15 @@ def build_part(case_path: str | Path, curve_path: str | Path, sets: Sequence[str
                           stations, target, mode=mode)
     return Part(str(case_path), str(curve_path), tuple(sets), case, setup, problem,
                 (e_meas, s_meas), meas_st, final)
+
+
+def share_tensile_rate(part: Part, specs: Sequence[transforms.ParamSpec]
+                       ) -> tuple[Part, tuple[transforms.ParamSpec, ...]]:
+    """Fix the tensile strength's strain rate at `part`'s axial strain rate (1/s) in the specs,
+    so that every curve of a joint fit reads the same sigma_t (and one log10 k)."""
+    if not any(s.field == tensile.FIELD for s in specs):
+        return part, tuple(specs)
+    rate = float(tensile.reference_rate(part.setup.model, part.problem.params))
+    new = tuple(dataclasses.replace(s, ref_rate_1_s=rate) if s.field == tensile.FIELD else s
+                for s in specs)
+    return dataclasses.replace(part, problem=dataclasses.replace(part.problem, specs=new)), new

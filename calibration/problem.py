@@ -44,7 +44,7 @@ _STATIC = ("model", "n_steps", "fields", "checkpoint")
 def _run_curve(z, sa, params, state, idx, st, *, model, n_steps, fields, checkpoint):
     """(station stress (S,) Pa, origin-extended record strain and stress (R + 1,))."""
     x = transforms.from_latent(sa, z)
-    p = transforms.apply(params, fields, x * sa.si_factor, model)
+    p = transforms.apply(params, fields, x * sa.si_factor, model, sa.ref_rate)
     _, rec = simulate(model, p, state, n_steps, checkpoint=checkpoint)
     e, s = curves.extended_curve(model, rec)
     return curves.sample(e, s, idx, st), e, s
@@ -176,7 +176,8 @@ class Problem:
     def params_at(self, z) -> Params:
         """The Params of latent z (host: what a fitted case writes)."""
         x = jnp.asarray(self.values(z) * [s.si_factor for s in self.specs], self.dtype)
-        return transforms.apply(self.params, self.fields, x, self.model)
+        rates = jnp.asarray([s.ref_rate_1_s for s in self.specs], self.dtype)
+        return transforms.apply(self.params, self.fields, x, self.model, rates)
 
     def latent(self, values: Sequence[float]) -> np.ndarray:
         return transforms.to_latent(self.specs, values)

@@ -72,15 +72,22 @@ def reference_rate(model: Model, params: Params) -> jax.Array:
     return params.platen_speed_m_s / model.height_m
 
 
-def params_strength_pa(model: Model, params: Params) -> jax.Array:
-    """sigma_t (Pa) of `params` at the run's rate."""
+def _rate(model: Model, params: Params, rate_1_s) -> jax.Array:
+    own = reference_rate(model, params)
+    if rate_1_s is None:
+        return own
+    return jnp.where(rate_1_s > 0, rate_1_s, own)
+
+
+def params_strength_pa(model: Model, params: Params, rate_1_s=None) -> jax.Array:
+    """sigma_t (Pa) of `params` at `rate_1_s` (1/s; None or 0: the run's rate)."""
     return strength_pa(params.weibull_log10_k, params.weibull_m, params.youngs_modulus_pa,
-                       crack_speed(params), reference_rate(model, params))
+                       crack_speed(params), _rate(model, params, rate_1_s))
 
 
-def apply_strength(model: Model, params: Params, strength: jax.Array) -> Params:
-    """`params` with weibull_log10_k set so that sigma_t at the run's rate is `strength` (Pa)
-    with the m already in `params` (traceable)."""
+def apply_strength(model: Model, params: Params, strength: jax.Array, rate_1_s=None) -> Params:
+    """`params` with weibull_log10_k set so that sigma_t at `rate_1_s` (1/s; None or 0: the
+    run's rate) is `strength` (Pa) with the m already in `params` (traceable)."""
     lk = log10_k(strength, params.weibull_m, params.youngs_modulus_pa, crack_speed(params),
-                 reference_rate(model, params))
+                 _rate(model, params, rate_1_s))
     return params.replace(weibull_log10_k=jnp.asarray(lk, params.weibull_log10_k.dtype))

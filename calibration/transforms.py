@@ -40,7 +40,8 @@ class ParamSpec:
     """One fit parameter. `name` is the case key ([material] or [loading]), `field` the Params
     entry it sets, `unit` the user's unit, `si_factor` the factor user -> SI (deg -> rad for
     angles), [`lo`, `hi`] the bounds in user units, `kind` the latent transform, `scale` the
-    user-unit scale of `softplus`/`identity`."""
+    user-unit scale of `softplus`/`identity`, `ref_rate_1_s` the strain rate of the tensile
+    strength (1/s; 0: each run's own axial strain rate; a joint fit shares one rate)."""
 
     name: str
     field: str
@@ -51,6 +52,7 @@ class ParamSpec:
     hi: float
     kind: Kind = "sigmoid"
     scale: float = 1.0
+    ref_rate_1_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in ("sigmoid", "softplus", "identity"):
@@ -144,13 +146,15 @@ _KIND_CODE = {"sigmoid": 0, "softplus": 1, "identity": 2}
 class SpecArrays:
     """The numbers of a spec tuple as traced arrays (P,), so that fits with other bounds or
     transforms on the same Params fields reuse one compiled function: kind code (0 sigmoid,
-    1 softplus, 2 identity), lo, hi, scale (user units), si_factor (user -> SI)."""
+    1 softplus, 2 identity), lo, hi, scale (user units), si_factor (user -> SI), ref_rate
+    (1/s, the tensile strength's rate; 0: the run's own)."""
 
     kind: jax.Array
     lo: jax.Array
     hi: jax.Array
     scale: jax.Array
     si_factor: jax.Array
+    ref_rate: jax.Array
 
 
 def spec_arrays(spec_list: Sequence[ParamSpec], dtype=None) -> SpecArrays:
@@ -159,7 +163,8 @@ def spec_arrays(spec_list: Sequence[ParamSpec], dtype=None) -> SpecArrays:
     col = lambda f: jnp.asarray([fin(f(s)) for s in spec_list], dtype)  # noqa: E731
     return SpecArrays(kind=jnp.asarray([_KIND_CODE[s.kind] for s in spec_list], jnp.int32),
                       lo=col(lambda s: s.lo), hi=col(lambda s: s.hi),
-                      scale=col(lambda s: s.scale), si_factor=col(lambda s: s.si_factor))
+                      scale=col(lambda s: s.scale), si_factor=col(lambda s: s.si_factor),
+                      ref_rate=col(lambda s: s.ref_rate_1_s))
 
 
 def from_latent(spec_list: Sequence[ParamSpec] | SpecArrays, z: jax.Array) -> jax.Array:
@@ -209,9 +214,10 @@ def si_to_user(s: ParamSpec, x):
 
 
 def apply(params: Params, fields: Sequence[str], values_si: jax.Array,
-          model: Model | None = None) -> Params:
+          model: Model | None = None, ref_rates: jax.Array | None = None) -> Params:
     """`params` with the Params `fields` set to the SI values (P,) (traceable). The pseudo
-    field `tensile.FIELD` (needs `model`) sets weibull_log10_k last, from the new m."""
+    field `tensile.FIELD` (needs `model`) sets weibull_log10_k last, from the new m, at the
+    strain rate `ref_rates[i]` (1/s; 0 or None: the run's own axial strain rate)."""
     changes = {}
     for i, f in enumerate(fields):
         if f != tensile.FIELD:
@@ -220,8 +226,9 @@ def apply(params: Params, fields: Sequence[str], values_si: jax.Array,
     if tensile.FIELD in fields:
         if model is None:
             raise ValueError("tensile_strength_MPa: the Model (specimen height) is needed")
-        params = tensile.apply_strength(model, params, values_si[list(fields).index(
-            tensile.FIELD)])
+        i = list(fields).index(tensile.FIELD)
+        rate = None if ref_rates is None else ref_rates[i]
+        params = tensile.apply_strength(model, params, values_si[i], rate)
     return params
 
 
@@ -231,7 +238,7 @@ def params_value(params: Params, spec_list: Sequence[ParamSpec], model: Model | 
     tensile strength needs `model`."""
     def si(s):
         if s.field == tensile.FIELD:
-            return float(tensile.params_strength_pa(model, params))
+            return float(tensile.params_strength_pa(model, params, s.ref_rate_1_s or None))
         return float(getattr(params, s.field))
     return np.asarray([si_to_user(s, si(s)) for s in spec_list])
 

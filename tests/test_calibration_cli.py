@@ -33,7 +33,8 @@ def test_synthetic_curve_is_labelled_synthetic():
 
 def test_calibrate_writes_fit_json_and_figures(tmp_path, capsys):
     out = tmp_path / "fit"
-    args = cli.parse_args(_argv(out, "--iterations", "2", "--start", "cohesion_MPa=13.5",
+    args = cli.parse_args(_argv(out, "--iterations", "2", "--method", "adam", "--screen", "1",
+                                "--start", "cohesion_MPa=13.5",
                                 "--start", "weibull_m=8.5"))
     assert cli.main_calibrate(args) == 0
     res = json.loads((out / "fit.json").read_text())

@@ -1,0 +1,138 @@
+"""Twin recovery of `rocksph calibrate` from its defaults, over random 20-30 % starts.
+
+    python benchmarks/calibration.py [--quick] [--json] [--scenes tiny,issue] [--starts 8]
+                                     [--method lm|adam|lbfgs]
+
+For each scene the target curve is the solver's own (`rocksph run`, written stress_strain.csv),
+then `rocksph calibrate` with its CLI defaults fits cohesion_MPa, softening_threshold,
+tensile_strength_MPa and weibull_m from each start (every parameter moved by a random factor
+1 +- U(0.2, 0.3), random sign, seeded). Printed per start: the relative error of each parameter,
+status, iterations, wall time and whether every reported 3-sigma interval covers the truth
+(an 'unbounded' interval covers trivially and is counted apart). Scenes:
+
+* tiny: the 126-particle 10 x 20 mm scene of calibration/make_synthetic.py (0.8 % strain);
+* issue: the 20 x 40 mm specimen, dx 1 mm, one 6 x 1 mm flaw at 30 deg, 1 m/s, to 1.5 %
+  strain (~800 particles, issue 17).
+
+--quick: the tiny scene, 3 starts. Wall times depend on the machine's load: quote them with it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+NAMES = ("cohesion_MPa", "softening_threshold", "tensile_strength_MPa", "weibull_m")
+ISSUE_SETS = (
+    "specimen.width_mm=20", "specimen.height_mm=40", "specimen.dx_mm=1.0",
+    "flaws.0.length_mm=6", "flaws.0.width_mm=1", "flaws.0.angle_deg=30",
+    "flaws.0.centre_mm=[10.0,20.0]", "loading.platen_speed_m_s=1.0",
+    "loading.final_strain=0.015", 'numerics.dtype="float64"', "model.sharpness=30",
+)
+
+
+def scene_sets(name: str) -> tuple[str, ...]:
+    from calibration import make_synthetic
+
+    return make_synthetic.TINY_SETS if name == "tiny" else ISSUE_SETS
+
+
+def random_factors(n_starts: int, seed: int = 17) -> np.ndarray:
+    """(n_starts, 4) start factors 1 +- U(0.2, 0.3), random signs (seeded)."""
+    rng = np.random.default_rng(seed)
+    size = rng.uniform(0.2, 0.3, (n_starts, len(NAMES)))
+    return 1.0 + np.where(rng.random((n_starts, len(NAMES))) < 0.5, -1.0, 1.0) * size
+
+
+def _sets_argv(sets) -> list[str]:
+    return [a for s in sets for a in ("--set", s)]
+
+
+def run_scene(scene: str, n_starts: int, work: Path, extra: list[str]) -> list[dict]:
+    from calibration import make_synthetic
+    from rocksph_jax import cli as rocksph_cli
+
+    sets = scene_sets(scene)
+    target = work / scene / "target"
+    if not (target / "stress_strain.csv").exists():
+        rocksph_cli.main(["run", str(make_synthetic.EXAMPLE), *_sets_argv(sets), "--out",
+                          str(target), "--quiet", "--no-figures", "--snapshots", "2"])
+    rows = []
+    truth = None
+    for i, f in enumerate(random_factors(n_starts)):
+        out = work / scene / f"start{i}"
+        if truth is None:  # the truth in the fit's parameters: a zero-iteration fit
+            probe = work / scene / "truth"
+            rocksph_cli.main(["calibrate", str(make_synthetic.EXAMPLE), "--curve",
+                              str(target / "stress_strain.csv"), "--fit", ",".join(NAMES),
+                              "--iterations", "0", "--multi-start", "1", "--no-figures",
+                              "--out", str(probe), *_sets_argv(sets)])
+            truth = json.loads((probe / "fit.json").read_text())["start"]
+        starts = [a for n, fi in zip(NAMES, f, strict=True)
+                  for a in ("--start", f"{n}={float(truth[n] * fi)!r}")]
+        t0 = time.perf_counter()
+        rocksph_cli.main(["calibrate", str(make_synthetic.EXAMPLE), "--curve",
+                          str(target / "stress_strain.csv"), "--fit", ",".join(NAMES), *starts,
+                          "--no-figures", "--out", str(out), *_sets_argv(sets), *extra])
+        wall = time.perf_counter() - t0
+        res = json.loads((out / "fit.json").read_text())
+        err = {n: res["parameters"][n] / truth[n] - 1.0 for n in NAMES}
+        iv = res["interval_3sigma"]
+        cover = [iv[n] is None or iv[n][0] <= truth[n] <= iv[n][1] for n in NAMES]
+        rows.append({"scene": scene, "start": i, "factors": f.tolist(), "rel_error": err,
+                     "status": res["status"], "iterations": res["iterations"],
+                     "wall_s": wall, "covered": all(cover),
+                     "unbounded": [n for n in NAMES if iv[n] is None],
+                     "particles": res["run"]["particles"], "n_steps": res["run"]["n_steps"]})
+        print(_row(rows[-1]), flush=True)
+    return rows
+
+
+def _row(r: dict) -> str:
+    e = "  ".join(f"{100 * r['rel_error'][n]:+7.2f}" for n in NAMES)
+    return (f"{r['scene']:<6}{r['start']:>3}  {e}  {r['status']:<16}{r['iterations']:>4}"
+            f"{r['wall_s']:>9.0f}  {'yes' if r['covered'] else 'NO':<4}"
+            f"{','.join(u[:8] for u in r['unbounded']) or '-'}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="tiny scene, 3 starts")
+    ap.add_argument("--json", action="store_true", help="print the rows as JSON at the end")
+    ap.add_argument("--scenes", default="tiny,issue")
+    ap.add_argument("--starts", type=int, default=8)
+    ap.add_argument("--work", default="/tmp/rocksph_calibration_benchmark")
+    ap.add_argument("--calibrate-args", default="",
+                    help="extra `rocksph calibrate` options (default: none, the CLI defaults)")
+    args = ap.parse_args(argv)
+    scenes = ["tiny"] if args.quick else args.scenes.split(",")
+    n = 3 if args.quick else args.starts
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    print("scene start  " + "  ".join(f"{n[:7]:>7}" for n in NAMES)
+          + "  (error %)  status        iters  wall_s  3-sigma covers / unbounded")
+    rows = []
+    for s in scenes:
+        rows += run_scene(s, n, Path(args.work), args.calibrate_args.split())
+    for s in scenes:
+        sub = [r for r in rows if r["scene"] == s]
+        ok = sum(all(abs(r["rel_error"][k]) < 0.05 for k in NAMES[:3]) for r in sub)
+        print(f"{s}: cohesion, softening threshold and tensile strength within 5 % in {ok} of "
+              f"{len(sub)} starts; intervals cover the truth in "
+              f"{sum(r['covered'] for r in sub)} of {len(sub)}")
+    if args.json:
+        print(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

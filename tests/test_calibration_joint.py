@@ -1,0 +1,58 @@
+"""Joint two-rate twin from the CLI: two curves of the tiny scene (platen 2 m/s and 1 m/s) made
+by `rocksph run`, calibrated together with `rocksph calibrate --joint`. One rate sees only the
+tensile strength at that rate (log10 k and m correlated ~ +1); the strength's rate dependence
+sigma_t ~ rate^(3/(m+3)) separates m when two rates are fitted together."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from calibration import make_synthetic, tensile
+from rocksph_jax import cli as rocksph_cli
+from rocksph_jax.materials import crack_speed
+from tests._materials_helpers import rock
+
+SLOW = "loading.platen_speed_m_s=1.0"
+START_M = 8.1  # 10 % off; from 20 % off (7.2) LM ended at m = 8.56 (-4.9 %, ftol): the joint
+# valley is rough (docs/calibration.md)
+RATE_1_S = 2.0 / 0.02  # the first curve's axial strain rate: platen 2 m/s, 20 mm high
+
+
+def _run(out, *extra):
+    sets = [a for s in (*make_synthetic.TINY_SETS, *extra) for a in ("--set", s)]
+    assert rocksph_cli.main(["run", str(make_synthetic.EXAMPLE), *sets, "--out", str(out),
+                             "--quiet", "--no-figures", "--snapshots", "2"]) == 0
+    return out / "stress_strain.csv"
+
+
+def test_joint_two_rate_twin_recovers_m(tmp_path, capsys):
+    fast, slow = _run(tmp_path / "fast"), _run(tmp_path / "slow", SLOW)
+    sets = [a for s in make_synthetic.TINY_SETS for a in ("--set", s)]
+    out = tmp_path / "fit"
+    argv = ["calibrate", str(make_synthetic.EXAMPLE), "--curve", str(fast), *sets,
+            "--joint", f"{make_synthetic.EXAMPLE};{slow};{SLOW}",
+            "--fit", "tensile_strength_MPa,weibull_m", "--start", f"weibull_m={START_M}",
+            "--start", "tensile_strength_MPa=13.3",
+            "--method", "lm", "--iterations", "12", "--window", "full", "--no-figures",
+            "--out", str(out)]
+    assert rocksph_cli.main(argv) == 0
+    res = json.loads((out / "fit.json").read_text())
+    truth_m = make_synthetic.TRUTH["weibull_m"]
+    assert res["start"]["weibull_m"] == pytest.approx(START_M)
+    assert res["parameters"]["weibull_m"] == pytest.approx(truth_m, rel=0.05), res["message"]
+    sigma_t = res["parameters"]["tensile_strength_MPa"]
+    p = rock()  # the example's elastic constants are the Table 1 rock's
+    truth = tensile.strength_pa(make_synthetic.TRUTH["weibull_log10_k"], truth_m,
+                                p.youngs_modulus_pa, crack_speed(p), RATE_1_S)
+    assert sigma_t == pytest.approx(float(truth) / 1e6, rel=0.02)
+    # the fitted case's log10 k is the one that sigma_t and m give at the first curve's rate
+    text = (out / res["curves"][0]["fitted_case_toml"]).read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("weibull_log10_k"))
+    m = res["parameters"]["weibull_m"]
+    expect = tensile.log10_k(sigma_t * 1e6, m, p.youngs_modulus_pa, crack_speed(p), RATE_1_S)
+    assert float(line.split("=")[1]) == pytest.approx(float(expect), abs=1e-6)
+    assert len(res["curves"]) == 2 and res["curves"][1]["sets"][-1] == SLOW
+    assert (out / "fitted_case_1.toml").exists()
+    assert "tensile_strength_MPa" in capsys.readouterr().out

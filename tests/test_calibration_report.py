@@ -1,0 +1,77 @@
+"""The fit report's intervals on noisy twins of the tiny scene: every 3-sigma interval covers the
+truth, the intervals are informative (not 'unbounded', < 25 % wide), and degenerate parameters
+are flagged instead of given tiny intervals.
+
+Count: 5 twins x 2 parameters = 10 intervals. Were the intervals honest Gaussian 3-sigma ones,
+all 10 cover with probability 0.9973^10 = 0.97; the seeds are fixed, so the test is
+deterministic. Intervals too small by 10x (the old +-1e-13-style answers) would miss in almost
+every twin: the measured deviations are 0.1-1.8 sigma (docs/calibration.md). The fits start
+5 % / 2 % off the truth: coverage is a property of the interval at the minimum; recovery from
+far starts is measured by benchmarks/calibration.py.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calibration import curves, fit, losses, make_synthetic, report, transforms
+from rocksph_jax import integrate
+
+NAMES = ["cohesion_MPa", "tensile_strength_MPa"]
+NOISE_MPA = 0.2  # 1 % of the ~20 MPa peak: a clean digitised curve
+SEEDS = range(5)
+N_STATIONS = 36
+
+
+@pytest.fixture(scope="module")
+def scene():
+    s = make_synthetic.tiny_setup()
+    st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
+    rec = curves.record_strains(s.model, s.params, s.n_steps)
+    stations = curves.make_stations(curves.station_grid(rec[-1] / N_STATIONS, rec[-1],
+                                                        N_STATIONS), rec)
+    y = fit.sampled_curve(s.model, s.params, st, s.n_steps, stations)
+    return s, st, stations, y
+
+
+def test_noisy_twins_three_sigma_intervals_cover_the_truth(scene):
+    s, st, stations, y = scene
+    specs = transforms.specs(NAMES)
+    truth = transforms.params_value(s.params, specs, s.model)
+    devs = []
+    for seed in SEEDS:
+        noisy = y + NOISE_MPA * 1e6 * np.random.default_rng(seed).standard_normal(y.shape)
+        pb = fit.Problem(s.model, s.params, st, s.n_steps, specs, stations,
+                         losses.make_target(stations.strain, noisy))
+        res = fit.fit(pb, pb.latent(truth * np.array([1.05, 1.02])), method="lm",
+                      iterations=20)
+        r, J, _, _ = pb.outputs_jacobian(res.z)
+        rep = report.uncertainty(specs, res.z, r, J)
+        assert rep["warnings"] == [], rep["warnings"]
+        for name, t, iv, sd in zip(NAMES, truth, rep["interval"], rep["std"], strict=True):
+            assert iv is not None and iv[0] <= t <= iv[1], (seed, name, t, iv)
+            assert (iv[1] - iv[0]) / t < 0.25, (seed, name, iv)  # informative: < 25 % wide
+            devs.append((res.values[NAMES.index(name)] - t) / sd)
+    # not vacuous either: the errors are a sizeable fraction of the std somewhere
+    assert max(abs(d) for d in devs) > 0.3, devs
+
+
+def test_degenerate_pair_is_flagged_unbounded(scene):
+    """log10 k and m from one curve at one rate: correlation ~ +1, both reported unbounded."""
+    s, st, stations, y = scene
+    specs = transforms.specs(["cohesion_MPa", "weibull_log10_k", "weibull_m"])
+    noisy = y + NOISE_MPA * 1e6 * np.random.default_rng(0).standard_normal(y.shape)
+    pb = fit.Problem(s.model, s.params, st, s.n_steps, specs, stations,
+                     losses.make_target(stations.strain, noisy))
+    z = pb.latent(transforms.params_value(s.params, specs))
+    r, J, _, _ = pb.outputs_jacobian(z)
+    rep = report.uncertainty(specs, z, r, J)
+    assert rep["interval"][1] is None and rep["interval"][2] is None
+    assert rep["std"][1] is None and rep["std"][2] is None
+    assert any("weibull_log10_k and weibull_m are correlated" in w for w in rep["warnings"])
+    text = report.format_report(rep, rep["values"], specs)
+    assert "unbounded" in text and "warning:" in text and "d weibull_log10_k" in text
+    # the weakest combination is (mostly) log10 k against m
+    weak = rep["combinations"][-1]["vector"]
+    assert abs(weak["d weibull_log10_k"]) + abs(weak["d ln weibull_m"]) > 0.9
