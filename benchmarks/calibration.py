@@ -8,7 +8,9 @@ then `rocksph calibrate` with its CLI defaults fits cohesion_MPa, softening_thre
 tensile_strength_MPa and weibull_m from each start (every parameter moved by a random factor
 1 +- U(0.2, 0.3), random sign, seeded). Printed per start: the relative error of each parameter,
 status, iterations, wall time and whether every reported 3-sigma interval covers the truth
-(an 'unbounded' interval covers trivially and is counted apart). Scenes:
+(an 'unbounded' interval covers trivially and is counted apart). The target carries Gaussian
+stress noise of --noise-mpa (default 0.1 MPa, seeded), so that the intervals mean something.
+Scenes:
 
 * tiny: the 126-particle 10 x 20 mm scene of calibration/make_synthetic.py (0.8 % strain);
 * issue: the 20 x 40 mm specimen, dx 1 mm, one 6 x 1 mm flaw at 30 deg, 1 m/s, to 1.5 %
@@ -56,7 +58,22 @@ def _sets_argv(sets) -> list[str]:
     return [a for s in sets for a in ("--set", s)]
 
 
-def run_scene(scene: str, n_starts: int, work: Path, extra: list[str]) -> list[dict]:
+def noisy_curve(clean: Path, out: Path, noise_mpa: float, seed: int = 0) -> Path:
+    """The run's curve with Gaussian stress noise (MPa, seeded, clipped at 0) as a 2-column
+    CSV; noise 0 keeps the run's own file."""
+    if noise_mpa <= 0:
+        return clean
+    from rocksph_jax.io import read_experimental_curve
+
+    e, s = read_experimental_curve(clean)
+    s = np.maximum(s + noise_mpa * np.random.default_rng(seed).standard_normal(s.shape), 0.0)
+    out.write_text("axial_strain,axial_stress_MPa\n" + "".join(
+        f"{a!r},{b!r}\n" for a, b in zip(e.tolist(), s.tolist(), strict=True)))
+    return out
+
+
+def run_scene(scene: str, n_starts: int, work: Path, extra: list[str],
+              noise_mpa: float = 0.0) -> list[dict]:
     from calibration import make_synthetic
     from rocksph_jax import cli as rocksph_cli
 
@@ -65,6 +82,7 @@ def run_scene(scene: str, n_starts: int, work: Path, extra: list[str]) -> list[d
     if not (target / "stress_strain.csv").exists():
         rocksph_cli.main(["run", str(make_synthetic.EXAMPLE), *_sets_argv(sets), "--out",
                           str(target), "--quiet", "--no-figures", "--snapshots", "2"])
+    curve = noisy_curve(target / "stress_strain.csv", work / scene / "noisy.csv", noise_mpa)
     rows = []
     truth = None
     for i, f in enumerate(random_factors(n_starts)):
@@ -73,14 +91,14 @@ def run_scene(scene: str, n_starts: int, work: Path, extra: list[str]) -> list[d
             probe = work / scene / "truth"
             rocksph_cli.main(["calibrate", str(make_synthetic.EXAMPLE), "--curve",
                               str(target / "stress_strain.csv"), "--fit", ",".join(NAMES),
-                              "--iterations", "0", "--multi-start", "1", "--no-figures",
+                              "--iterations", "0", "--screen", "1", "--no-figures",
                               "--out", str(probe), *_sets_argv(sets)])
             truth = json.loads((probe / "fit.json").read_text())["start"]
         starts = [a for n, fi in zip(NAMES, f, strict=True)
                   for a in ("--start", f"{n}={float(truth[n] * fi)!r}")]
         t0 = time.perf_counter()
-        rocksph_cli.main(["calibrate", str(make_synthetic.EXAMPLE), "--curve",
-                          str(target / "stress_strain.csv"), "--fit", ",".join(NAMES), *starts,
+        rocksph_cli.main(["calibrate", str(make_synthetic.EXAMPLE), "--curve", str(curve),
+                          "--fit", ",".join(NAMES), *starts,
                           "--no-figures", "--out", str(out), *_sets_argv(sets), *extra])
         wall = time.perf_counter() - t0
         res = json.loads((out / "fit.json").read_text())
@@ -110,6 +128,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenes", default="tiny,issue")
     ap.add_argument("--starts", type=int, default=8)
     ap.add_argument("--work", default="/tmp/rocksph_calibration_benchmark")
+    ap.add_argument("--noise-mpa", type=float, default=0.1,
+                    help="Gaussian stress noise of the target (MPa; 0: the noise-free twin, "
+                         "whose intervals are ~0 wide)")
     ap.add_argument("--calibrate-args", default="",
                     help="extra `rocksph calibrate` options (default: none, the CLI defaults)")
     args = ap.parse_args(argv)
@@ -122,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
           + "  (error %)  status        iters  wall_s  3-sigma covers / unbounded")
     rows = []
     for s in scenes:
-        rows += run_scene(s, n, Path(args.work), args.calibrate_args.split())
+        rows += run_scene(s, n, Path(args.work), args.calibrate_args.split(), args.noise_mpa)
     for s in scenes:
         sub = [r for r in rows if r["scene"] == s]
         ok = sum(all(abs(r["rel_error"][k]) < 0.05 for k in NAMES[:3]) for r in sub)
