@@ -7,8 +7,8 @@ values come from the case (or `--start NAME=VALUE`, user units). The run is the 
 `loading.final_strain` set to the end of the measured curve (or `--final-strain`). A hard-switch
 case (model.sharpness = 0) is calibrated with the smooth model `--sharpness` (default 30).
 
-The stations (and the run) end shortly after the curve's main drop (`--window auto`, see
-calibration/parts.py) or cover the whole curve (`--window full`). `--joint
+The stations cover the whole curve (`--window full`, default) or end, with the run, shortly
+after the curve's main drop (`--window auto`, calibration/parts.py). `--joint
 'CASE.toml;CURVE.csv;SECTION.KEY=VALUE'` adds curves that share the fitted parameters (another
 loading rate, flaw angle or an intact twin), each with its own case and overrides.
 
@@ -86,9 +86,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts")
     p.add_argument("--resume", action="store_true",
                    help="continue from DIR/fit_state.json (same options)")
-    p.add_argument("--window", choices=("auto", "full"), default="auto",
-                   help="stations (and the run) end shortly after the curve's main drop "
-                        "(auto, default) or cover the whole curve (full)")
+    p.add_argument("--window", choices=("full", "auto"), default="full",
+                   help="stations cover the whole curve (full, default) or end, with the run, "
+                        "shortly after the curve's main drop (auto)")
     p.add_argument("--joint", action="append", default=[],
                    metavar="'CASE.toml;CURVE.csv[;SECTION.KEY=VALUE...]'",
                    help="another curve sharing the fitted parameters, with its own case file "

@@ -60,7 +60,7 @@ def station_window(strain: np.ndarray, stress_pa: np.ndarray,
 def build_part(case_path: str | Path, curve_path: str | Path, sets: Sequence[str],
                specs: Sequence[transforms.ParamSpec], *, strain_unit: str = "fraction",
                starts: dict[str, float] | None = None, final_strain: float | None = None,
-               sharpness: float | None = None, n_stations: int = 32, window: str = "auto",
+               sharpness: float | None = None, n_stations: int = 32, window: str = "full",
                mode: str = "forward") -> Part:
     """Build one part (see the module doc). `starts` (user units) override the case's values
     of fitted parameters."""

@@ -111,3 +111,17 @@ def test_residuals_match_the_jacobian_run(twin):
     z = twin.latent(TRUTH * np.array([1.05, 0.95, 1.0, 1.02]))
     r, _, _, _ = twin.outputs_jacobian(z)
     np.testing.assert_allclose(twin.residuals(z), r, rtol=1e-9, atol=1e-12)
+
+
+def test_lbfgs_optax_direction_with_line_search(twin, tmp_path):
+    """method='lbfgs': optax.lbfgs direction, Armijo backtracking on forward runs; every
+    accepted step decreases the loss, and its state file resumes like Adam's."""
+    z0 = twin.latent(TRUTH * np.array([1.1, 0.9, 1.0, 1.0]))
+    res = fit.fit(twin, z0, method="lbfgs", iterations=4, state_file=tmp_path / "l.json")
+    h = res.history["loss"]
+    assert all(b < a for a, b in zip(h, h[1:], strict=False)), h
+    assert res.loss < 0.1 * h[0], h
+    assert res.status in ("converged", "iteration limit", "stalled")
+    again = fit.fit(twin, z0, method="lbfgs", iterations=4, state_file=tmp_path / "l.json",
+                    resume=True)
+    assert again.history == res.history
