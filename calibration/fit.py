@@ -1,10 +1,12 @@
-"""Fit loops on a `Problem`: Optax (Adam) and Levenberg-Marquardt, multi-start, and a JSON
-state file for checkpoint / resume.
+"""Fit loops on a `Problem`: Optax (Adam, L-BFGS) and Levenberg-Marquardt, multi-start, and a
+JSON state file for checkpoint / resume.
 
 `fit(..., method='adam')` is an Optax loop (`opt.init` / `opt.update` / `optax.apply_updates`,
 Adam by default, in latent units); `method='lm'` is Levenberg-Marquardt on the residual Jacobian
-(forward mode recommended). Both write a JSON state file atomically after every iteration;
-`resume=True` continues from it and gives the same iterates as an uninterrupted run.
+(forward mode recommended); `method='lbfgs'` takes the `optax.lbfgs` direction with a host-side
+Armijo backtracking line search (forward runs). All write a JSON state file atomically after
+every iteration; `resume=True` continues from it and gives the same iterates as an
+uninterrupted run.
 `multi_start` runs several starts. The problem classes and the differentiable curve live in
 `calibration.problem` and are re-exported here; the analysis (sensitivity, correlation,
 Laplace) is `calibration.analysis`.
