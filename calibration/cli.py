@@ -234,6 +234,11 @@ def main_calibrate(args: argparse.Namespace) -> int:
     r, Jz, _, _ = problem.outputs_jacobian(best.z)
     rep = report.uncertainty(specs, best.z, r, Jz)
     info = analysis.analyse(problem, best.z)
+    # one uncertainty everywhere: the report's (latent coordinate; NaN -> null where unbounded)
+    sd = [math.nan if s is None else s for s in rep["std"]]
+    info.update(laplace_std=sd, correlation=rep["correlation"],
+                laplace_rel_std=[v / abs(x) if x else math.nan for v, x in zip(
+                    sd, best.values, strict=True)])
     result = {
         "parameters": dict(zip(problem.names, best.values.tolist(), strict=True)),
         "start": dict(zip(problem.names, x0.tolist(), strict=True)),
