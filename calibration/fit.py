@@ -281,11 +281,14 @@ def _cosine(J: np.ndarray, r: np.ndarray) -> float:
 
 
 def _lm(loop: _Loop, iterations: int, ftol: float, xtol: float, atol: float,
-        max_step: float, gtol: float = 1e-4, max_trials: int = 8) -> None:
+        max_step: float, gtol: float = 1e-4, max_trials: int = 8,
+        gn_lambda: float = 1.0) -> None:
     """Levenberg-Marquardt: (J^T J + lam diag(J^T J)) dz = -J^T r, max |dz| capped at
     `max_step` latent units (a trust region); lam / 3 on success, * 4 on failure. When no
     damped step helps the fit is 'stalled' (not converged) unless that step was < xtol;
-    converged also when the residual is orthogonal to the Jacobian columns to `gtol`."""
+    converged also when the residual is orthogonal to the Jacobian columns to `gtol`. ftol /
+    xtol count as convergence only at damping <= `gn_lambda` (near the Gauss-Newton step):
+    a tiny step under heavy damping is reported 'stalled'."""
     r, J, _, _ = loop.problem.outputs_jacobian(loop.z)
     while True:
         loss_val = float(r @ r)
@@ -316,14 +319,14 @@ def _lm(loop: _Loop, iterations: int, ftol: float, xtol: float, atol: float,
             # computed for the accepted step
             new = float(np.sum(loop.problem.residuals(z_new) ** 2))
             if math.isfinite(new) and new < loss_val:
-                accepted = True
+                accepted, trial_lam = True, loop.lam
                 break
             loop.lam *= 4.0
         if not accepted:
             # no damped step decreases the loss: converged only if the last step was already
             # below xtol; otherwise the fit stalled (a kink of the model's roughness, a valley
             # floor or a bound), which is not a convergence test and is reported as such
-            loop.converged = float(np.max(np.abs(dz))) < xtol
+            loop.converged = float(np.max(np.abs(dz))) < xtol and loop.lam <= gn_lambda
             loop.message = ("xtol" if loop.converged else
                             f"stalled: no decrease after {max_trials} damping increases "
                             f"(gradient cosine {_cosine(J, r):.2g} > gtol {gtol:g})")
@@ -335,8 +338,11 @@ def _lm(loop: _Loop, iterations: int, ftol: float, xtol: float, atol: float,
         loop.it += 1
         if (loss_val - new) <= ftol * loss_val or float(np.max(np.abs(dz))) < xtol:
             loop.record(new, 2.0 * J.T @ r)
-            loop.converged, loop.message = True, "ftol" if (loss_val - new) <= ftol * \
-                loss_val else "xtol"
+            test = "ftol" if (loss_val - new) <= ftol * loss_val else "xtol"
+            # a tiny step under heavy damping is a gradient crawl, not a Gauss-Newton minimum
+            loop.converged = trial_lam <= gn_lambda
+            loop.message = test if loop.converged else (
+                f"stalled: {test} met only at damping {trial_lam:.3g} > {gn_lambda:g}")
             return
         loop.save()
 
