@@ -1,10 +1,12 @@
-"""Fit loops on a `Problem`: Optax (Adam) and Levenberg-Marquardt, multi-start, and a JSON
-state file for checkpoint / resume.
+"""Fit loops on a `Problem`: Optax (Adam, L-BFGS) and Levenberg-Marquardt, multi-start, and a
+JSON state file for checkpoint / resume.
 
 `fit(..., method='adam')` is an Optax loop (`opt.init` / `opt.update` / `optax.apply_updates`,
 Adam by default, in latent units); `method='lm'` is Levenberg-Marquardt on the residual Jacobian
-(forward mode recommended). Both write a JSON state file atomically after every iteration;
-`resume=True` continues from it and gives the same iterates as an uninterrupted run.
+(forward mode recommended); `method='lbfgs'` takes the `optax.lbfgs` direction with a host-side
+Armijo backtracking line search (forward runs). All write a JSON state file atomically after
+every iteration; `resume=True` continues from it and gives the same iterates as an
+uninterrupted run.
 `multi_start` runs several starts. The problem classes and the differentiable curve live in
 `calibration.problem` and are re-exported here; the analysis (sensitivity, correlation,
 Laplace) is `calibration.analysis`.
@@ -55,10 +57,21 @@ class FitResult:
     history: dict[str, list]
     message: str = ""
 
+    @property
+    def status(self) -> str:
+        """'converged', 'stalled' (no step decreased the loss: not a convergence test),
+        'iteration limit' or 'failed' (a non-finite loss or gradient)."""
+        if self.converged:
+            return "converged"
+        if self.message.startswith("stalled"):
+            return "stalled"
+        return "iteration limit" if self.message == "iteration limit" else "failed"
+
     def as_dict(self) -> dict[str, Any]:
         return {"names": self.names, "z": self.z.tolist(), "values": self.values.tolist(),
-                "loss": self.loss, "converged": self.converged, "iterations": self.iterations,
-                "history": self.history, "message": self.message}
+                "loss": self.loss, "converged": self.converged, "status": self.status,
+                "iterations": self.iterations, "history": self.history,
+                "message": self.message}
 
 
 def _write_state(path: str | os.PathLike, payload: dict[str, Any]) -> None:
@@ -143,7 +156,7 @@ class _Loop:
                          self.it, h, self.message)
 
 
-def fit(problem: Problem, z0: np.ndarray, *, method: Literal["adam", "lm"] = "adam",
+def fit(problem: Problem, z0: np.ndarray, *, method: Literal["adam", "lm", "lbfgs"] = "adam",
         iterations: int = 50, optimizer: optax.GradientTransformation | None = None,
         learning_rate: float = 0.05, lm_lambda: float = 1e-2, ftol: float = 1e-6,
         xtol: float = 1e-6, atol: float = 1e-12, patience: int = 3, max_step: float = 1.0,
@@ -154,20 +167,24 @@ def fit(problem: Problem, z0: np.ndarray, *, method: Literal["adam", "lm"] = "ad
     Adam (`optimizer`, default `optax.adam(learning_rate)`, in latent units) or
     Levenberg-Marquardt (`lm_lambda` initial damping, Marquardt diagonal scaling, needs the
     residual Jacobian: forward mode recommended). Converged: loss <= atol, or a relative loss
-    decrease < ftol `patience` times in a row (Adam) / on an accepted step (LM), or an LM step
-    with max |dz| < xtol; `max_step` caps an LM step (latent units). The state file (JSON,
+    decrease < ftol `patience` times in a row (Adam) / on an accepted step (LM), an LM step
+    with max |dz| < xtol, or (LM) residuals orthogonal to the Jacobian to 1e-4 (MINPACK's
+    gtol). An LM fit that no damped step improves is 'stalled' (`FitResult.status`), not
+    converged. `max_step` caps an LM step (latent units). The state file (JSON,
     written atomically after every iteration) lets `resume=True` continue identically (also a
     finished run stopped by the iteration limit, given more `iterations`). Returns the best
     evaluated point.
     """
-    if method not in ("adam", "lm"):
-        raise ValueError(f"method = {method!r} is out of range: allowed 'adam' or 'lm'")
+    if method not in ("adam", "lm", "lbfgs"):
+        raise ValueError(f"method = {method!r} is out of range: allowed 'adam', 'lm' or "
+                         "'lbfgs'")
     if iterations < 0:
         raise ValueError(f"iterations = {iterations} is out of range: allowed >= 0")
     loop = _Loop(problem, method, z0, lm_lambda, state_file, callback)
-    opt = optimizer or optax.adam(learning_rate)
+    opt = optimizer or (optax.adam(learning_rate) if method == "adam"
+                        else optax.lbfgs(learning_rate=None, linesearch=None))
     dtype = problem.dtype
-    if method == "adam":
+    if method in ("adam", "lbfgs"):
         loop.opt_state = opt.init(jnp.asarray(loop.z, dtype))
     if resume and state_file is not None and os.path.exists(state_file):
         data = _read_state(state_file, method, problem.names)
@@ -175,12 +192,14 @@ def fit(problem: Problem, z0: np.ndarray, *, method: Literal["adam", "lm"] = "ad
         more = data.get("message") == "iteration limit" and iterations > loop.it
         if data.get("done") and not more:
             return loop.result()
-        if data.get("done") and method == "adam":  # extend a finished run: its last point is
+        if data.get("done") and method != "lm":  # extend a finished run: its last point is
             for v in loop.hist.values():  # evaluated again (same numbers) and updated from
                 v.pop()
             loop.small = max(loop.small - 1, 0)
     if method == "adam":
         _adam(loop, opt, iterations, ftol, atol, patience, dtype)
+    elif method == "lbfgs":
+        _lbfgs(loop, opt, iterations, ftol, atol, patience, dtype, max_step)
     else:
         _lm(loop, iterations, ftol, xtol, atol, max_step)
     loop.save(done=True)
@@ -211,11 +230,65 @@ def _adam(loop: _Loop, opt, iterations: int, ftol: float, atol: float, patience:
         loop.save()
 
 
+def _lbfgs(loop: _Loop, opt, iterations: int, ftol: float, atol: float, patience: int,
+           dtype, max_step: float, c1: float = 1e-4, max_backtracks: int = 8) -> None:
+    """optax.lbfgs (two-loop recursion, memory 10) for the direction, a host-side Armijo
+    backtracking line search (step halved up to `max_backtracks` times, forward runs only)
+    for its length; max |dz| of a step capped at `max_step`."""
+    while True:
+        loss_val, g, _ = loop.problem.loss_and_grad(loop.z)
+        if not (math.isfinite(loss_val) and np.all(np.isfinite(g))):
+            loop.message = f"non-finite loss or gradient at iteration {loop.it}"
+            return
+        loop.record(loss_val, g)
+        h = loop.hist["loss"]
+        if len(h) > 1:
+            loop.small = loop.small + 1 if abs(h[-2] - h[-1]) <= ftol * max(h[-2], 1e-300) else 0
+        if loss_val <= atol or loop.small >= patience:
+            loop.converged, loop.message = True, "loss <= atol" if loss_val <= atol else "ftol"
+            return
+        if loop.it >= iterations:
+            loop.message = "iteration limit"
+            return
+        zj = jnp.asarray(loop.z, dtype)
+        step, state = opt.update(jnp.asarray(g, dtype), loop.opt_state, zj)
+        step = np.asarray(step, np.float64)
+        big = float(np.max(np.abs(step)))
+        if big > max_step:
+            step = step * (max_step / big)
+        slope, t = float(g @ step), 1.0
+        if not slope < 0:  # not a descent direction: a gradient step of the same length
+            step, slope = -g * (np.linalg.norm(step) / max(np.linalg.norm(g), 1e-300)), 0.0
+            slope = float(g @ step)
+        for _ in range(max_backtracks):
+            new = float(np.sum(loop.problem.residuals(loop.z + t * step) ** 2))
+            if math.isfinite(new) and new <= loss_val + c1 * t * slope:
+                break
+            t *= 0.5
+        else:
+            loop.message = f"stalled: no decrease after {max_backtracks} step halvings"
+            return
+        loop.opt_state = state
+        loop.z = loop.z + t * step
+        loop.it += 1
+        loop.save()
+
+
+def _cosine(J: np.ndarray, r: np.ndarray) -> float:
+    """MINPACK's gtol measure: max_i |J_i . r| / (|J_i| |r|), 0 at a stationary point."""
+    den = np.linalg.norm(J, axis=0) * max(float(np.linalg.norm(r)), 1e-300)
+    return float(np.max(np.abs(J.T @ r) / np.where(den > 0, den, 1.0)))
+
+
 def _lm(loop: _Loop, iterations: int, ftol: float, xtol: float, atol: float,
-        max_step: float, max_trials: int = 8, stall_tol: float = 1e-3) -> None:
+        max_step: float, gtol: float = 1e-4, max_trials: int = 8,
+        gn_lambda: float = 1.0) -> None:
     """Levenberg-Marquardt: (J^T J + lam diag(J^T J)) dz = -J^T r, max |dz| capped at
     `max_step` latent units (a trust region); lam / 3 on success, * 4 on failure. When no
-    damped step helps, converged if the last accepted step gained < `stall_tol` (relative)."""
+    damped step helps the fit is 'stalled' (not converged) unless that step was < xtol;
+    converged also when the residual is orthogonal to the Jacobian columns to `gtol`. ftol /
+    xtol count as convergence only at damping <= `gn_lambda` (near the Gauss-Newton step):
+    a tiny step under heavy damping is reported 'stalled'."""
     r, J, _, _ = loop.problem.outputs_jacobian(loop.z)
     while True:
         loss_val = float(r @ r)
@@ -231,6 +304,9 @@ def _lm(loop: _Loop, iterations: int, ftol: float, xtol: float, atol: float,
             loop.message = "iteration limit"
             return
         A, g = J.T @ J, J.T @ r
+        if _cosine(J, r) < gtol:
+            loop.converged, loop.message = True, "gtol"
+            return
         d = np.maximum(np.diag(A), 1e-12 * max(np.max(np.diag(A)), 1e-300))
         accepted = False
         for _ in range(max_trials):
@@ -243,17 +319,17 @@ def _lm(loop: _Loop, iterations: int, ftol: float, xtol: float, atol: float,
             # computed for the accepted step
             new = float(np.sum(loop.problem.residuals(z_new) ** 2))
             if math.isfinite(new) and new < loss_val:
-                accepted = True
+                accepted, trial_lam = True, loop.lam
                 break
             loop.lam *= 4.0
         if not accepted:
-            # no damped step decreases the loss: a minimum to within the model's roughness if
-            # the last accepted step gained little, else a failure
-            h = loop.hist["loss"]
-            stalled = len(h) > 1 and (h[-2] - h[-1]) <= stall_tol * h[-2]
-            loop.converged = stalled or float(np.max(np.abs(dz))) < xtol
-            loop.message = (f"no decrease after {max_trials} damping increases"
-                            + (" (stalled at a minimum)" if loop.converged else ""))
+            # no damped step decreases the loss: converged only if the last step was already
+            # below xtol; otherwise the fit stalled (a kink of the model's roughness, a valley
+            # floor or a bound), which is not a convergence test and is reported as such
+            loop.converged = float(np.max(np.abs(dz))) < xtol and loop.lam <= gn_lambda
+            loop.message = ("xtol" if loop.converged else
+                            f"stalled: no decrease after {max_trials} damping increases "
+                            f"(gradient cosine {_cosine(J, r):.2g} > gtol {gtol:g})")
             return
         r, J, _, _ = loop.problem.outputs_jacobian(z_new)
         new = float(r @ r)  # the same run as the trial's, with its derivatives
@@ -262,8 +338,11 @@ def _lm(loop: _Loop, iterations: int, ftol: float, xtol: float, atol: float,
         loop.it += 1
         if (loss_val - new) <= ftol * loss_val or float(np.max(np.abs(dz))) < xtol:
             loop.record(new, 2.0 * J.T @ r)
-            loop.converged, loop.message = True, "ftol" if (loss_val - new) <= ftol * \
-                loss_val else "xtol"
+            test = "ftol" if (loss_val - new) <= ftol * loss_val else "xtol"
+            # a tiny step under heavy damping is a gradient crawl, not a Gauss-Newton minimum
+            loop.converged = trial_lam <= gn_lambda
+            loop.message = test if loop.converged else (
+                f"stalled: {test} met only at damping {trial_lam:.3g} > {gn_lambda:g}")
             return
         loop.save()
 

@@ -25,12 +25,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from calibration import tensile
 from rocksph_jax.case import schema
-from rocksph_jax.sph.state import Params
+from rocksph_jax.sph.state import Model, Params
 
 __all__ = ["ParamSpec", "PARAMETERS", "FIT_KEYS", "spec", "specs", "to_latent", "from_latent",
            "from_latent_np", "SpecArrays", "spec_arrays", "apply", "user_to_si", "si_to_user",
-           "latent_slope", "params_value", "parse_assignments"]
+           "latent_slope", "params_value", "parse_assignments", "case_entries"]
 
 Kind = Literal["sigmoid", "softplus", "identity"]
 
@@ -40,7 +41,8 @@ class ParamSpec:
     """One fit parameter. `name` is the case key ([material] or [loading]), `field` the Params
     entry it sets, `unit` the user's unit, `si_factor` the factor user -> SI (deg -> rad for
     angles), [`lo`, `hi`] the bounds in user units, `kind` the latent transform, `scale` the
-    user-unit scale of `softplus`/`identity`."""
+    user-unit scale of `softplus`/`identity`, `ref_rate_1_s` the strain rate of the tensile
+    strength (1/s; 0: each run's own axial strain rate; a joint fit shares one rate)."""
 
     name: str
     field: str
@@ -51,6 +53,7 @@ class ParamSpec:
     hi: float
     kind: Kind = "sigmoid"
     scale: float = 1.0
+    ref_rate_1_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in ("sigmoid", "softplus", "identity"):
@@ -86,6 +89,10 @@ def _from_schema(path: str) -> ParamSpec:
 
 
 PARAMETERS: dict[str, ParamSpec] = {p.name: p for p in map(_from_schema, FIT_KEYS)}
+# Grady-Kipp tensile strength at the run's axial strain rate (calibration/tensile.py): not a case
+# key; it sets weibull_log10_k from it and m, the identifiable form of (log10 k, m)
+PARAMETERS["tensile_strength_MPa"] = ParamSpec("tensile_strength_MPa", tensile.FIELD, "material",
+                                               "MPa", 1e6, 0.0, 1000.0)
 
 
 def spec(name: str) -> ParamSpec:
@@ -104,6 +111,9 @@ def specs(names: Sequence[str]) -> tuple[ParamSpec, ...]:
         raise ValueError(f"fit parameters {dup} are given more than once")
     if not names:
         raise ValueError("no fit parameter given: allowed " + ", ".join(PARAMETERS))
+    if {"tensile_strength_MPa", "weibull_log10_k"} <= set(names):
+        raise ValueError("fit parameters tensile_strength_MPa and weibull_log10_k: give one of "
+                         "them (the tensile strength sets log10 k)")
     return tuple(spec(n) for n in names)
 
 
@@ -142,13 +152,15 @@ _KIND_CODE = {"sigmoid": 0, "softplus": 1, "identity": 2}
 class SpecArrays:
     """The numbers of a spec tuple as traced arrays (P,), so that fits with other bounds or
     transforms on the same Params fields reuse one compiled function: kind code (0 sigmoid,
-    1 softplus, 2 identity), lo, hi, scale (user units), si_factor (user -> SI)."""
+    1 softplus, 2 identity), lo, hi, scale (user units), si_factor (user -> SI), ref_rate
+    (1/s, the tensile strength's rate; 0: the run's own)."""
 
     kind: jax.Array
     lo: jax.Array
     hi: jax.Array
     scale: jax.Array
     si_factor: jax.Array
+    ref_rate: jax.Array
 
 
 def spec_arrays(spec_list: Sequence[ParamSpec], dtype=None) -> SpecArrays:
@@ -157,7 +169,8 @@ def spec_arrays(spec_list: Sequence[ParamSpec], dtype=None) -> SpecArrays:
     col = lambda f: jnp.asarray([fin(f(s)) for s in spec_list], dtype)  # noqa: E731
     return SpecArrays(kind=jnp.asarray([_KIND_CODE[s.kind] for s in spec_list], jnp.int32),
                       lo=col(lambda s: s.lo), hi=col(lambda s: s.hi),
-                      scale=col(lambda s: s.scale), si_factor=col(lambda s: s.si_factor))
+                      scale=col(lambda s: s.scale), si_factor=col(lambda s: s.si_factor),
+                      ref_rate=col(lambda s: s.ref_rate_1_s))
 
 
 def from_latent(spec_list: Sequence[ParamSpec] | SpecArrays, z: jax.Array) -> jax.Array:
@@ -206,18 +219,42 @@ def si_to_user(s: ParamSpec, x):
     return x / s.si_factor
 
 
-def apply(params: Params, fields: Sequence[str], values_si: jax.Array) -> Params:
-    """`params` with the Params `fields` set to the SI values (P,) (traceable)."""
+def apply(params: Params, fields: Sequence[str], values_si: jax.Array,
+          model: Model | None = None, ref_rates: jax.Array | None = None) -> Params:
+    """`params` with the Params `fields` set to the SI values (P,) (traceable). The pseudo
+    field `tensile.FIELD` (needs `model`) sets weibull_log10_k last, from the new m, at the
+    strain rate `ref_rates[i]` (1/s; 0 or None: the run's own axial strain rate)."""
     changes = {}
     for i, f in enumerate(fields):
-        leaf = getattr(params, f)
-        changes[f] = jnp.asarray(values_si[i], leaf.dtype)
-    return params.replace(**changes)
+        if f != tensile.FIELD:
+            changes[f] = jnp.asarray(values_si[i], getattr(params, f).dtype)
+    params = params.replace(**changes)
+    if tensile.FIELD in fields:
+        if model is None:
+            raise ValueError("tensile_strength_MPa: the Model (specimen height) is needed")
+        i = list(fields).index(tensile.FIELD)
+        rate = None if ref_rates is None else ref_rates[i]
+        params = tensile.apply_strength(model, params, values_si[i], rate)
+    return params
 
 
-def params_value(params: Params, spec_list: Sequence[ParamSpec]) -> np.ndarray:
-    """The current user-unit values of the fit parameters in `params` (host, float64)."""
-    return np.asarray([si_to_user(s, float(getattr(params, s.field))) for s in spec_list])
+def params_value(params: Params, spec_list: Sequence[ParamSpec], model: Model | None = None
+                 ) -> np.ndarray:
+    """The current user-unit values of the fit parameters in `params` (host, float64); the
+    tensile strength needs `model`."""
+    def si(s):
+        if s.field == tensile.FIELD:
+            return float(tensile.params_strength_pa(model, params, s.ref_rate_1_s or None))
+        return float(getattr(params, s.field))
+    return np.asarray([si_to_user(s, si(s)) for s in spec_list])
+
+
+def case_entries(s: ParamSpec, value: float, params: Params) -> dict[str, float]:
+    """The case keys (in section `s.section`) that a fitted value sets: {s.name: value} for a
+    case key; the tensile strength sets weibull_log10_k (from `params`, the fitted Params)."""
+    if s.field == tensile.FIELD:
+        return {"weibull_log10_k": float(params.weibull_log10_k)}
+    return {s.name: float(value)}
 
 
 def parse_assignments(items: Sequence[str], allowed: Mapping[str, ParamSpec] = PARAMETERS

@@ -6,9 +6,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from calibration import cheng2018, cli, make_synthetic, yang2022
+from rocksph_jax import io
 from rocksph_jax.case import config
 
 DATA = Path(__file__).resolve().parents[1] / "calibration" / "data"
@@ -32,7 +34,8 @@ def test_synthetic_curve_is_labelled_synthetic():
 
 def test_calibrate_writes_fit_json_and_figures(tmp_path, capsys):
     out = tmp_path / "fit"
-    args = cli.parse_args(_argv(out, "--iterations", "2", "--start", "cohesion_MPa=13.5",
+    args = cli.parse_args(_argv(out, "--iterations", "2", "--method", "adam", "--screen", "1",
+                                "--start", "cohesion_MPa=13.5",
                                 "--start", "weibull_m=8.5"))
     assert cli.main_calibrate(args) == 0
     res = json.loads((out / "fit.json").read_text())
@@ -71,3 +74,42 @@ def test_experiment_cases_build():
     cheng = config.resolve_case(cheng2018.case(angle_deg=30.0))
     assert "ASSUMED" in cheng["meta"]["description"]
     assert cheng["flaws"][0]["angle_deg"] == 30.0
+
+
+def test_run_curve_round_trips_through_calibrate(tmp_path, capsys):
+    """`rocksph run` writes stress_strain.csv (8 named columns); `rocksph calibrate --curve` on
+    it must accept it and, fitted from the case's own values, stay at zero loss."""
+    from rocksph_jax import cli as rocksph_cli
+
+    sets = [a for s in make_synthetic.TINY_SETS for a in ("--set", s)]
+    run_dir = tmp_path / "run"
+    assert rocksph_cli.main(["run", str(make_synthetic.EXAMPLE), *sets, "--out", str(run_dir),
+                             "--quiet", "--no-figures", "--snapshots", "2"]) == 0
+    curve = run_dir / "stress_strain.csv"
+    assert len(curve.read_text().splitlines()[-1].split(",")) == 8
+    out = tmp_path / "fit"
+    assert rocksph_cli.main(["calibrate", str(make_synthetic.EXAMPLE), "--curve", str(curve),
+                             "--fit", "cohesion_MPa", "--iterations", "1", "--no-figures",
+                             "--out", str(out), *sets]) == 0
+    res = json.loads((out / "fit.json").read_text())
+    assert res["parameters"]["cohesion_MPa"] == pytest.approx(15.0, rel=1e-3)
+    assert res["loss_terms"]["nrmse"] < 1e-3
+    # provenance: command line, every --set, resolved case, versions
+    cmd = res["command_line"]
+    assert cmd[:3] == ["rocksph", "calibrate", str(make_synthetic.EXAMPLE)]
+    assert cmd[cmd.index("--fit") + 1] == "cohesion_MPa" and "--no-figures" in cmd
+    assert res["sets"] == list(make_synthetic.TINY_SETS)
+    assert res["resolved_case"]["specimen"]["dx_mm"] == 1.25
+    assert {"jax", "numpy", "optax", "rocksph_jax", "python"} <= set(res["versions"])
+    text = capsys.readouterr().out
+    assert "reduced chi^2" in text and "3-sigma interval" in text and "at bound" in text
+    assert (out / "report.txt").read_text().startswith("parameter")
+    # the fitted case reproduces the fitted curve under `rocksph run`
+    again = tmp_path / "again"
+    assert rocksph_cli.main(["run", str(out / "fitted_case.toml"), "--out", str(again),
+                             "--quiet", "--no-figures", "--snapshots", "2"]) == 0
+    e, s = io.read_experimental_curve(again / "stress_strain.csv")
+    st = res["stations"]
+    peak = max(st["measured_stress_MPa"])
+    np.testing.assert_allclose(np.interp(st["strain"], e, s), st["fitted_stress_MPa"],
+                               atol=1e-3 * peak)
