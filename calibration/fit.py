@@ -206,22 +206,33 @@ def fit(problem: Problem, z0: np.ndarray, *, method: Literal["adam", "lm", "lbfg
     return loop.result()
 
 
+def _gradient_or_stop(loop: _Loop, iterations: int, ftol: float, atol: float,
+                      patience: int) -> np.ndarray | None:
+    """One loss-and-gradient evaluation of a first-order loop, recorded; None (with
+    `loop.message`, and `loop.converged` where it is) when the loop must stop: a non-finite
+    value, loss <= atol, `patience` relative decreases below ftol, or the iteration limit."""
+    loss_val, g, _ = loop.problem.loss_and_grad(loop.z)
+    if not (math.isfinite(loss_val) and np.all(np.isfinite(g))):
+        loop.message = f"non-finite loss or gradient at iteration {loop.it}"
+        return None
+    loop.record(loss_val, g)
+    h = loop.hist["loss"]
+    if len(h) > 1:
+        loop.small = loop.small + 1 if abs(h[-2] - h[-1]) <= ftol * max(h[-2], 1e-300) else 0
+    if loss_val <= atol or loop.small >= patience:
+        loop.converged, loop.message = True, "loss <= atol" if loss_val <= atol else "ftol"
+        return None
+    if loop.it >= iterations:
+        loop.message = "iteration limit"
+        return None
+    return g
+
+
 def _adam(loop: _Loop, opt, iterations: int, ftol: float, atol: float, patience: int,
           dtype) -> None:
     while True:
-        loss_val, g, _ = loop.problem.loss_and_grad(loop.z)
-        if not (math.isfinite(loss_val) and np.all(np.isfinite(g))):
-            loop.message = f"non-finite loss or gradient at iteration {loop.it}"
-            return
-        loop.record(loss_val, g)
-        h = loop.hist["loss"]
-        if len(h) > 1:
-            loop.small = loop.small + 1 if abs(h[-2] - h[-1]) <= ftol * max(h[-2], 1e-300) else 0
-        if loss_val <= atol or loop.small >= patience:
-            loop.converged, loop.message = True, "loss <= atol" if loss_val <= atol else "ftol"
-            return
-        if loop.it >= iterations:
-            loop.message = "iteration limit"
+        g = _gradient_or_stop(loop, iterations, ftol, atol, patience)
+        if g is None:
             return
         zj = jnp.asarray(loop.z, dtype)
         updates, loop.opt_state = opt.update(jnp.asarray(g, dtype), loop.opt_state, zj)
@@ -236,19 +247,8 @@ def _lbfgs(loop: _Loop, opt, iterations: int, ftol: float, atol: float, patience
     backtracking line search (step halved up to `max_backtracks` times, forward runs only)
     for its length; max |dz| of a step capped at `max_step`."""
     while True:
-        loss_val, g, _ = loop.problem.loss_and_grad(loop.z)
-        if not (math.isfinite(loss_val) and np.all(np.isfinite(g))):
-            loop.message = f"non-finite loss or gradient at iteration {loop.it}"
-            return
-        loop.record(loss_val, g)
-        h = loop.hist["loss"]
-        if len(h) > 1:
-            loop.small = loop.small + 1 if abs(h[-2] - h[-1]) <= ftol * max(h[-2], 1e-300) else 0
-        if loss_val <= atol or loop.small >= patience:
-            loop.converged, loop.message = True, "loss <= atol" if loss_val <= atol else "ftol"
-            return
-        if loop.it >= iterations:
-            loop.message = "iteration limit"
+        g = _gradient_or_stop(loop, iterations, ftol, atol, patience)
+        if g is None:
             return
         zj = jnp.asarray(loop.z, dtype)
         step, state = opt.update(jnp.asarray(g, dtype), loop.opt_state, zj)
@@ -262,7 +262,7 @@ def _lbfgs(loop: _Loop, opt, iterations: int, ftol: float, atol: float, patience
             slope = float(g @ step)
         for _ in range(max_backtracks):
             new = float(np.sum(loop.problem.residuals(loop.z + t * step) ** 2))
-            if math.isfinite(new) and new <= loss_val + c1 * t * slope:
+            if math.isfinite(new) and new <= loop.hist["loss"][-1] + c1 * t * slope:
                 break
             t *= 0.5
         else:
