@@ -32,6 +32,7 @@ def curve_scales(setup) -> dict[str, float]:
         "time_s": float(setup.n_steps) * float(setup.params.dt_s),
         "top_force_N_per_m": force_n_m, "bottom_force_N_per_m": force_n_m,
         "kinetic_energy": work_j_m, "external_work": work_j_m,
+        "tensile_failed": float(setup.particles.n), "shear_failed": float(setup.particles.n),
     }
 
 

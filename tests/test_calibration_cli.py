@@ -86,7 +86,7 @@ def test_run_curve_round_trips_through_calibrate(tmp_path, capsys):
     assert rocksph_cli.main(["run", str(make_synthetic.EXAMPLE), *sets, "--out", str(run_dir),
                              "--quiet", "--no-figures", "--snapshots", "2"]) == 0
     curve = run_dir / "stress_strain.csv"
-    assert len(curve.read_text().splitlines()[-1].split(",")) == 8
+    assert len(curve.read_text().splitlines()[-1].split(",")) == len(io.CURVE_COLUMNS)
     out = tmp_path / "fit"
     assert rocksph_cli.main(["calibrate", str(make_synthetic.EXAMPLE), "--curve", str(curve),
                              "--fit", "cohesion_MPa", "--iterations", "1", "--no-figures",

@@ -100,8 +100,9 @@ def test_synthetic_plot_run_from_file(tmp_path):
     path = io.write_run(tmp_path / "run.h5", meta, synthetic_curve(), snaps, None)
     paths = plotting.plot_run(io.read_run(path), tmp_path / "fig")
     names = sorted(p.name for p in paths)
-    assert names == sorted(["stress_strain.png", "quasi_static.png", "damage_by_mode.png",
-                            "damage.png", "von_mises.png", "table2.png", "crack_growth.gif"])
+    assert names == sorted(["stress_strain.png", "quasi_static.png", "ucs_test.png",
+                            "damage_by_mode.png", "damage.png", "von_mises.png", "table2.png",
+                            "crack_growth.gif"])
     assert all(p.stat().st_size > 2000 for p in paths)
     assert sorted(p.name for p in (tmp_path / "fig").iterdir()) == names  # no temp files left
 
