@@ -189,7 +189,8 @@ def test_study_outputs(small_study):
     lines = [ln for ln in (out / "summary.csv").read_text().splitlines() if not ln.startswith("#")]
     header = lines[0].split(",")
     for col in ("point", "material.cohesion_MPa", "peak_stress_MPa", "peak_strain", "modulus_GPa",
-                "crack_initiation_stress_MPa"):
+                "crack_initiation_stress_MPa", "tangent_modulus_50_GPa", "poisson_ratio_50",
+                "crack_damage_MPa", "residual_strength_MPa"):
         assert col in header
     assert len(lines) == 5
     for r in res.rows:
@@ -202,6 +203,9 @@ def test_study_outputs(small_study):
     assert by[(10.0, 0.0)]["peak_stress_MPa"] > 1.5 * by[(5.0, 0.0)]["peak_stress_MPa"]
     # elastic slope does not depend on cohesion (within 3 %)
     assert abs(by[(10.0, 0.0)]["modulus_GPa"] / by[(5.0, 0.0)]["modulus_GPa"] - 1) < 0.03
+    for r in res.rows:  # the study row carries summary.json's report numbers
+        lab = json.loads((out / "runs" / r["point"] / "summary.json").read_text())
+        assert r["tangent_modulus_50_GPa"] == pytest.approx(lab["tangent_modulus_50_GPa"])
     # the resolved study reloads to the same points
     again = study.study_from_dict(tomllib.loads((out / "study.toml").read_text()))
     assert [p.case for p in again.points] == [p.case for p in s.points]

@@ -69,7 +69,10 @@ SUMMARY_COLUMNS = (
     "crack_initiation_strain", "crack_initiation_window_MPa", "final_stress_MPa",
     "stress_drop_fraction", "modulus_common_GPa", "n_tensile", "n_shear", "friction_inward",
     "friction_opposes_slip",
-    "contact_outward_mm", "friction_mobilised", "max_ke_over_work_pre_peak", "n_particles",
+    "contact_outward_mm", "friction_mobilised", "max_ke_over_work_pre_peak",
+    # the UCS-report numbers of summary.json (report.metrics.lab_summary)
+    "tangent_modulus_50_GPa", "secant_modulus_50_GPa", "poisson_ratio_50", "crack_damage_MPa",
+    "residual_strength_MPa", "post_peak_modulus_GPa", "n_particles",
     "n_steps", "wall_s", "mode", "status",
 )
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from rocksph_jax import io
 from rocksph_jax.case import config
-from rocksph_jax.report.metrics import curve_summary
+from rocksph_jax.report.metrics import curve_summary, lab_summary
 from rocksph_jax.studies.figures import _num, plot_curves, plot_damage_maps, plot_trend
 from rocksph_jax.studies.spec import SUMMARY_COLUMNS, Point, Study, _toml_inline
 
@@ -60,6 +60,8 @@ def summarise(point: Point, info: Mapping[str, Any], curve: Mapping[str, np.ndar
             onset = _interp_time(curve, hi * dt, "axial_strain")
         s = curve_summary(curve, damage_onset_strain=onset)
         base.update({k: v for k, v in s.items() if k in base})
+        lab = lab_summary(curve, first_failure_strain=onset)
+        base.update({k: float("nan") if v is None else v for k, v in lab.items() if k in base})
         if onset is not None:
             s_lo = _interp_time(curve, lo * dt, "axial_stress_MPa")
             base["crack_initiation_window_MPa"] = s["crack_initiation_stress_MPa"] - s_lo
