@@ -27,6 +27,7 @@ Columns of a row:
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
@@ -75,13 +76,19 @@ QUICK = [
 FINE_DX = {1.0: 0.5, 2.0: 1.0}  # base dx -> the fine corner
 
 
+@functools.cache
+def _jit_simulate():
+    from rocksph_jax.sph.integrate import simulate
+
+    return jax.jit(simulate, static_argnums=(0, 3))
+
+
 def _mean_stress(model, params, state, n_steps, chunk):
     """Mean axial stress (MPa) of the curve from a chunked scan (jittable chunks, jvp-able)."""
-    from rocksph_jax.run.chunks import _jit_simulate
-
+    jit_simulate = _jit_simulate()
     total = 0.0
     for _ in range(n_steps // chunk):
-        state, rec = _jit_simulate(model, params, state, chunk)
+        state, rec = jit_simulate(model, params, state, chunk)
         total = total + rec.top_force_n_m.sum()
     return total / (n_steps // model.record_every) / model.width_m / 1e6
 

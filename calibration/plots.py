@@ -59,12 +59,12 @@ def plot_fit_curve(path: str | os.PathLike, measured: tuple[np.ndarray, np.ndarr
 def plot_loss_history(path: str | os.PathLike, loss: Sequence[float],
                       title: str = "loss history") -> Path:
     """Loss (dimensionless) per evaluated iterate, log scale."""
-    fig = _figure(5.0, 3.6)
+    fig = _figure(5.6, 3.8)
     ax = fig.add_subplot()
     val = np.asarray(loss, np.float64)
     ax.semilogy(np.arange(len(val)), np.maximum(val, 1e-300), "o-", ms=3)
     ax.set_xlabel("iteration")
-    ax.set_ylabel("loss = NRMSE^2 + weighted peak / modulus terms")
+    ax.set_ylabel("loss (-)\nNRMSE$^2$ + peak, modulus terms")
     ax.grid(alpha=0.3, which="both")
     ax.set_title(title, fontsize=9)
     fig.tight_layout()

@@ -54,7 +54,12 @@ def test_chunked_equals_single_call_and_overflow_is_recovered():
     n = 400
     st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
     single, rec = jax.jit(integrate.simulate, static_argnums=(0, 3))(s.model, s.params, st, n)
-    chunked = chunks.run_chunked(s.model, s.params, st, n, chunk_steps=100, progress=False)
+    # chunks of 160, 160 and a shorter last one of 80 steps: ONE compiled step function (at
+    # most one new cache entry; none if an earlier test compiled this shape already)
+    compiled = chunks._jit_simulate._cache_size()
+    chunked = chunks.run_chunked(s.model, s.params, st, n, chunk_steps=160, progress=False)
+    assert chunks._jit_simulate._cache_size() <= compiled + 1
+    assert chunked.records.top_force_n_m.shape == rec.top_force_n_m.shape
     for a, b in zip(
         jax.tree_util.tree_leaves(single), jax.tree_util.tree_leaves(chunked.state), strict=True
     ):
@@ -64,7 +69,7 @@ def test_chunked_equals_single_call_and_overflow_is_recovered():
     small = s.model.replace(neighbour_capacity=8)
     st8 = integrate.initial_state(small, s.params, s.particles.X0, s.particles.edge_weight)
     assert bool(st8.nbrs.overflow)
-    rec8 = chunks.run_chunked(small, s.params, st8, n, chunk_steps=100, progress=False)
+    rec8 = chunks.run_chunked(small, s.params, st8, n, chunk_steps=160, progress=False)
     assert rec8.model.neighbour_capacity >= int(st8.nbrs.max_count)
     np.testing.assert_allclose(
         rec8.records.top_force_n_m, chunked.records.top_force_n_m, rtol=1e-10, atol=1e-6

@@ -174,8 +174,33 @@ new_figure = _new_figure
 save_figure = _save
 
 
-def _title(snapshot: Mapping[str, Any]) -> str:
-    return f"step {int(snapshot['step'])}, t = {float(snapshot['time_s']) * 1e3:.4g} ms"
+def _title(snapshot: Mapping[str, Any], curve: Mapping[str, Any] | None = None) -> str:
+    """Where on the curve a snapshot was taken: axial strain (%) and stress (MPa), read from
+    the run's `curve` at the snapshot's time (the step alone when no curve is given)."""
+    step = f"step {int(snapshot['step'])}"
+    if curve is None or not len(np.atleast_1d(curve.get("time_s", []))):
+        return step
+    t = np.asarray(curve["time_s"], float)
+    at = float(snapshot["time_s"])
+    strain = float(np.interp(at, t, np.asarray(curve["axial_strain"], float))) * 100.0
+    stress = float(np.interp(at, t, np.asarray(curve["axial_stress_MPa"], float)))
+    return f"axial strain {strain:.3g} %, axial stress {stress:.3g} MPa ({step})"
+
+
+def _short_title(snapshot: Mapping[str, Any], curve: Mapping[str, Any] | None) -> str:
+    """Two short lines for a frame of a contact sheet: strain (%) and stress (MPa)."""
+    long = _title(snapshot, curve)
+    if not long.startswith("axial strain"):
+        return long
+    strain, stress = long.split(" (step")[0].split(", ")
+    return f"{strain.replace('axial strain ', '')}\n{stress.replace('axial stress ', '')}"
+
+
+def _field_name(field: str) -> str:
+    """A field's name for a title: 'damage by mechanism', or its colourbar label sans unit."""
+    if field == "fail_mode":
+        return "damage by mechanism"
+    return FIELDS[field][1].split(" (")[0]
 
 
 # ----------------------------------------------------------------------------- figures
@@ -245,25 +270,29 @@ def plot_diagnostics(curve: Mapping[str, Any], path: str | os.PathLike) -> Path:
 def plot_particles(
     snapshot: Mapping[str, Any], path: str | os.PathLike, field: str = "damage",
     dx_m: float | None = None, title: str | None = None,
+    curve: Mapping[str, Any] | None = None,
 ) -> Path:
     """Particles coloured by `field` (see `FIELDS`, or 'fail_mode' for the damage map coloured
     by mechanism: intact grey, tensile red, shear blue), mm axes, colourbar with units.
-    `dx_m`: particle spacing (m) for the marker size; estimated from the snapshot if None."""
+    `dx_m`: particle spacing (m) for the marker size; estimated from the snapshot if None.
+    `curve`: the run's curve, to title the snapshot with its axial strain and stress."""
     if field not in _ALLOWED:
         raise ValueError(f"field = {field!r} is not known: allowed {_ALLOWED}")
     fig = _new_figure(4.6, 6.4)
     ax = fig.add_subplot()
     fig.subplots_adjust(left=0.14, right=0.92, bottom=0.08, top=0.93)
     _draw_field(fig, ax, snapshot, field, dx_m)
-    ax.set_title(title or f"{field}: {_title(snapshot)}", fontsize=9)
+    ax.set_title(title or f"{_field_name(field)}\n{_title(snapshot, curve)}", fontsize=9)
     return _save(fig, path)
 
 
 def plot_table2(
-    snapshot: Mapping[str, Any], path: str | os.PathLike, dx_m: float | None = None
+    snapshot: Mapping[str, Any], path: str | os.PathLike, dx_m: float | None = None,
+    curve: Mapping[str, Any] | None = None,
 ) -> Path:
     """Three panels as in the paper's Table 2: damage by mechanism, displacement magnitude (mm),
-    vertical stress sigma_yy (MPa, compression positive)."""
+    vertical stress sigma_yy (MPa, compression positive); titled with the snapshot's axial
+    strain and stress when the run's `curve` is given."""
     fig = _new_figure(13.0, 5.8)
     axes = fig.subplots(1, 3)
     fig.subplots_adjust(left=0.05, right=0.97, bottom=0.09, top=0.9, wspace=0.45)
@@ -272,18 +301,20 @@ def plot_table2(
                                strict=True):
         _draw_field(fig, ax, snapshot, field, dx_m)
         ax.set_title(name, fontsize=10)
-    fig.suptitle(_title(snapshot), fontsize=10)
+    fig.suptitle(_title(snapshot, curve), fontsize=10)
     return _save(fig, path)
 
 
 def animate_cracks(
     snapshots: Sequence[Mapping[str, Any]], path: str | os.PathLike, field: str = "fail_mode",
     fps: float = 4.0, max_frames: int = 30, dx_m: float | None = None,
+    curve: Mapping[str, Any] | None = None,
 ) -> Path:
     """Crack growth: GIF if `path` ends in .gif (Pillow), else a PNG contact sheet of frames.
 
     At most `max_frames` frames, evenly spaced and always including the last; fixed axes.
     Returns the path written (a .gif request falls back to .png if Pillow is missing).
+    `curve`: the run's curve, so that each frame is titled with its axial strain and stress.
     """
     if not snapshots:
         raise ValueError("snapshots: empty list; animate_cracks needs at least one snapshot")
@@ -306,7 +337,7 @@ def animate_cracks(
                 ax = fig.add_subplot()
                 fig.subplots_adjust(left=0.18, right=0.95, bottom=0.09, top=0.93)
                 _draw_field(fig, ax, snap, field, dx, limits, colorbar=False)
-                ax.set_title(_title(snap), fontsize=8)
+                ax.set_title(_title(snap, curve).replace(" (step", "\n(step"), fontsize=7)
                 fig.canvas.draw()
                 rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3]
                 images.append(Image.fromarray(rgb).convert("P", palette=Image.Palette.ADAPTIVE))
@@ -321,7 +352,7 @@ def animate_cracks(
     fig.subplots_adjust(left=0.04, right=0.99, bottom=0.04, top=0.95, wspace=0.3, hspace=0.35)
     for ax, snap in zip(axes, frames, strict=False):
         _draw_field(fig, ax, snap, field, dx, limits, colorbar=False)
-        ax.set_title(_title(snap), fontsize=7)
+        ax.set_title(_short_title(snap, curve), fontsize=7)
         ax.tick_params(labelsize=6)
     for ax in axes[len(frames):]:
         ax.set_axis_off()
@@ -356,10 +387,11 @@ def plot_run(
         dx = float(dx_mm) * 1e-3 if dx_mm else estimate_dx(snaps[0])
         for field, fname in (("fail_mode", "damage_by_mode"), ("damage", "damage"),
                              ("von_mises", "von_mises")):
-            written.append(plot_particles(last, out / f"{fname}.png", field, dx))
-        written.append(plot_table2(last, out / "table2.png", dx))
+            written.append(plot_particles(last, out / f"{fname}.png", field, dx, curve=curve))
+        written.append(plot_table2(last, out / "table2.png", dx, curve=curve))
         if len(snaps) >= 2:
-            written.append(animate_cracks(snaps, out / "crack_growth.gif", dx_m=dx))
+            written.append(animate_cracks(snaps, out / "crack_growth.gif", dx_m=dx,
+                                          curve=curve))
     return written
 
 

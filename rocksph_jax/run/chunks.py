@@ -41,7 +41,7 @@ import numpy as np
 from rocksph_jax.run.records import snapshot_of
 from rocksph_jax.run.signals import Interrupted, Progress, interrupts
 from rocksph_jax.sph.contact import ghost_band_capacity
-from rocksph_jax.sph.integrate import Record, rebuild_neighbours, simulate
+from rocksph_jax.sph.integrate import Record, rebuild_neighbours, simulate_upto
 from rocksph_jax.sph.state import Model, Params, State
 
 __all__ = [
@@ -94,8 +94,11 @@ class RunOutput:
     retries: int
 
 
-_jit_simulate = jax.jit(simulate, static_argnums=(0, 3))
-_vmapped = jax.jit(jax.vmap(simulate, in_axes=(None, 0, 0, None)), static_argnums=(0, 3))
+# One compiled function per run: every chunk has the shape of `chunk_steps` steps, the last
+# (shorter) one runs its first n_active steps only (`simulate_upto`).
+_jit_simulate = jax.jit(simulate_upto, static_argnums=(0, 3))
+_vmapped = jax.jit(jax.vmap(simulate_upto, in_axes=(None, 0, 0, None, None)),
+                   static_argnums=(0, 3))
 _vrebuild = jax.jit(jax.vmap(rebuild_neighbours, in_axes=(None, 0, 0)), static_argnums=0)
 
 
@@ -223,11 +226,13 @@ class Stepper:
     """How the chunk loop advances and inspects the state: one run, or a vmapped batch whose
     leaves carry a leading member axis of length `size`."""
 
-    advance: Callable[[Model, Params, State, int], tuple[State, Record]]
+    # (model, params, state, shape_steps, n_active) -> (state, Record of shape_steps rows)
+    advance: Callable[[Model, Params, State, int, int], tuple[State, Record]]
     rebuild: Callable[[Model, State], State]  # fresh neighbour list at the model's capacities
     take: Callable[[Any, int], Any]  # member i of a state / record / params tree
     keep: Callable[[np.ndarray, State, State], State]  # new where alive, else old
     size: int
+    record_axis: int = 0  # the axis of a Record leaf that counts records
 
 
 def _take(tree, i: int):
@@ -246,7 +251,7 @@ SINGLE = Stepper(_jit_simulate, _with_capacity, lambda tree, i: tree,
 
 def batch_stepper(size: int) -> Stepper:
     """The stepper of a vmapped batch of `size` members (stacked Params and State)."""
-    return Stepper(_vmapped, _vwith_capacity, _take, _keep_alive, size)
+    return Stepper(_vmapped, _vwith_capacity, _take, _keep_alive, size, record_axis=1)
 
 
 def chunk_loop(
@@ -329,16 +334,18 @@ def chunk_loop(
         while overflowing(state):
             model = grow(model, state, state, tries)
             state, tries = stepper.rebuild(model, state), tries + 1
+        shape_steps = min(chunk_steps, n_steps)
         while done < n_steps and alive.any():
             n = min(chunk_steps, n_steps - done)
-            new_state, rec = stepper.advance(model, params, state, n)
+            new_state, rec = stepper.advance(model, params, state, shape_steps, n)
             if overflowing(new_state):
                 model = grow(model, state, new_state, tries)
                 state = stepper.rebuild(model, state)
                 retries, tries = retries + 1, tries + 1
                 continue
             tries = 0
-            rec = jax.tree_util.tree_map(np.asarray, rec)
+            rows = (slice(None),) * stepper.record_axis + (slice(0, n // rec_every),)
+            rec = jax.tree_util.tree_map(lambda a, r=rows: np.asarray(a)[r], rec)
             for i in np.nonzero(alive)[0]:
                 bad = _guard_failure(model, take(params, i), take(state, i), take(new_state, i),
                                      take(rec, i))

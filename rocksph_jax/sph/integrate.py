@@ -36,7 +36,8 @@ from rocksph_jax.sph.loading import platen_displacement, platen_velocity
 from rocksph_jax.sph.materials.mixed import constitutive_update
 from rocksph_jax.sph.state import FAIL_NONE, FAIL_SHEAR, FAIL_TENSILE, Model, Params, State
 
-__all__ = ["Record", "step", "simulate", "initial_state", "cell_grid", "rebuild_neighbours"]
+__all__ = ["Record", "step", "simulate", "simulate_upto", "initial_state", "cell_grid",
+           "rebuild_neighbours"]
 
 
 @jax.tree_util.register_dataclass
@@ -216,6 +217,42 @@ def simulate(model: Model, params: Params, state: State, n_steps: int, *, checkp
         one_record = jax.checkpoint(one_record)
 
     return jax.lax.scan(one_record, state, None, length=n_steps // model.record_every)
+
+
+def simulate_upto(model: Model, params: Params, state: State, n_steps: int, n_active):
+    """`simulate` over a fixed shape of `n_steps` steps of which only the first `n_active`
+    (a traced integer, a multiple of model.record_every, <= n_steps) are taken.
+
+    One compiled function serves every chunk of a run, the last and shorter one included: the
+    records past `n_active` are skipped by `lax.cond` (under `vmap` with a shared `n_active`
+    the predicate stays unbatched, so they are skipped there too) and hold zeros, which the
+    caller drops. The taken records are those of `simulate` (the same record body).
+    Returns (state after n_active steps, Record with n_steps // record_every rows).
+    """
+    if n_steps % model.record_every:
+        raise ValueError(
+            f"n_steps = {n_steps} must be a multiple of numerics.record_every = "
+            f"{model.record_every}"
+        )
+    n_records_active = jnp.asarray(n_active) // model.record_every
+
+    def one_step(st, _):
+        st, reactions = step(model, params, st)
+        return st, jnp.stack(reactions)
+
+    def take(st):
+        st, reactions = jax.lax.scan(one_step, st, None, length=model.record_every)
+        return st, _record(model, params, st, jnp.sum(reactions, axis=0))
+
+    shape = jax.eval_shape(take, state)[1]
+
+    def skip(st):
+        return st, jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shape)
+
+    def one_record(st, i):
+        return jax.lax.cond(i < n_records_active, take, skip, st)
+
+    return jax.lax.scan(one_record, state, jnp.arange(n_steps // model.record_every))
 
 
 def initial_state(model: Model, params: Params, X0, edge_weight, v0=None, sigma0=None) -> State:

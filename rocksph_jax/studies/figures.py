@@ -46,10 +46,20 @@ def _key_label(key: str) -> str:
     return key
 
 
+def _point_label(key: str, value: Any) -> str:
+    """'specimen.flaws.0.angle_deg', 30.0 -> 'angle = 30 deg' (legend of a study point)."""
+    name = _key_label(key.split(".")[-1])
+    text = f"{value:g}" if isinstance(value, float) else str(value)
+    if name.endswith(")") and " (" in name:
+        name, unit = name[:-1].split(" (")
+        return f"{name} = {text} {unit}"
+    return f"{name} = {text}"
+
+
 def plot_curves(study: Study, rows, curves: Mapping[str, Mapping[str, np.ndarray]],
                 path: str | Path) -> Path:
     """Every point's stress-strain curve overlaid (strain %, stress MPa, compression +)."""
-    fig = _figure(6.4, 4.4)
+    fig = _figure(8.2, 4.4)
     ax = fig.add_subplot()
     from matplotlib import colormaps
 
@@ -59,7 +69,7 @@ def plot_curves(study: Study, rows, curves: Mapping[str, Mapping[str, np.ndarray
         c = curves.get(r["point"])
         if c is None:
             continue
-        label = ", ".join(f"{kk.split('.')[-1]} {r[kk]}" for kk in study.keys)
+        label = ", ".join(_point_label(kk, r[kk]) for kk in study.keys)
         ax.plot(100 * c["axial_strain"], c["axial_stress_MPa"], color=cmap(0.9 * k / n), lw=1.2,
                 label=label)
     ax.set_xlabel("axial strain (%, compression +)")
@@ -67,8 +77,10 @@ def plot_curves(study: Study, rows, curves: Mapping[str, Mapping[str, np.ndarray
     ax.set_xlim(left=0)
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="best", ncol=1 if len(rows) <= 8 else 2)
-    ax.set_title(f"study {study.name}", fontsize=10)
+    # beside the axes, never over the peaks
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0),
+              ncol=1 if len(rows) <= 16 else 2)
+    ax.set_title(f"study {study.name}: stress-strain curves", fontsize=10)
     fig.tight_layout()
     return _save(fig, Path(path))
 
