@@ -35,8 +35,9 @@ def analyse(problem: fit.Problem | fit.JointProblem, z: np.ndarray,
     x = problem.values(z)
     slope = transforms.latent_slope(specs, z)
     Jr_u, Js_u = Jr / slope, Js / slope
-    m, p = Jr_u.shape
+    p = Jr_u.shape[1]
     loss = float(r @ r)
+    m = int(np.count_nonzero(np.any(Jr != 0, axis=1) | (r != 0)))  # zero-weight rows: no data
     dof = max(m - p, 1)
     s2 = loss / dof
     scale = np.where(x != 0, np.abs(x), 1.0)

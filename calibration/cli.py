@@ -93,6 +93,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    metavar="'CASE.toml;CURVE.csv[;SECTION.KEY=VALUE...]'",
                    help="another curve sharing the fitted parameters, with its own case file "
                         "and --set overrides (after the common --set; repeatable)")
+    p.add_argument("--weight", action="append", default=[], metavar="TERM=VALUE",
+                   help="weight of a loss term (repeatable, >= 0): curve (1), peak_stress (1), "
+                        "peak_strain (0.5), modulus (0.1), and the post-peak features "
+                        "drop_strain, residual, energy (0 each); see docs/calibration.md")
     p.add_argument("--no-figures", action="store_true", help="write fit.json only")
     p.add_argument("--out", default=None, help="output folder (default calibrations/<case>)")
     p.set_defaults(func=main_calibrate)
@@ -165,11 +169,31 @@ def _parse_joint(text: str) -> tuple[str, str, list[str]]:
     return items[0], items[1], [s for s in items[2:] if s]
 
 
+def loss_weights(items: list[str]):
+    """`--weight TERM=VALUE` items -> `losses.LossWeights` (one line naming a bad item)."""
+    from calibration import losses
+
+    terms = [f for f in losses.LossWeights.__dataclass_fields__ if f != "tau"]
+    values: dict[str, float] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or name not in terms:
+            raise ValueError(f"--weight {item!r}: expected TERM=VALUE with TERM one of {terms}")
+        try:
+            values[name] = float(text)
+        except ValueError:
+            raise ValueError(f"--weight {item!r}: the value is not a number (allowed "
+                             ">= 0)") from None
+    return losses.LossWeights(**values)
+
+
 def _build(args: argparse.Namespace, specs, starts):
     from calibration import parts
 
     kw = dict(strain_unit=args.strain_unit, starts=starts, sharpness=args.sharpness,
-              n_stations=args.stations, window=args.window, mode=args.mode)
+              n_stations=args.stations, window=args.window, mode=args.mode,
+              weights=loss_weights(args.weight))
     out = [parts.build_part(args.case, args.curve, args.set, specs,
                             final_strain=args.final_strain, **kw)]
     out[0], specs = parts.share_tensile_rate(out[0], specs)

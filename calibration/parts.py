@@ -61,9 +61,9 @@ def build_part(case_path: str | Path, curve_path: str | Path, sets: Sequence[str
                specs: Sequence[transforms.ParamSpec], *, strain_unit: str = "fraction",
                starts: dict[str, float] | None = None, final_strain: float | None = None,
                sharpness: float | None = None, n_stations: int = 32, window: str = "full",
-               mode: str = "forward") -> Part:
+               mode: str = "forward", weights: losses.LossWeights | None = None) -> Part:
     """Build one part (see the module doc). `starts` (user units) override the case's values
-    of fitted parameters."""
+    of fitted parameters; `weights` of the loss terms (default `losses.LossWeights()`)."""
     import jax
 
     from rocksph_jax.case import config
@@ -98,7 +98,7 @@ def build_part(case_path: str | Path, curve_path: str | Path, sets: Sequence[str
     meas_st = curves.resample(e_meas, s_meas, stations.strain)
     target = losses.make_target(stations.strain, meas_st)
     problem = fit.Problem(setup.model, params, state, setup.n_steps, tuple(specs),
-                          stations, target, mode=mode)
+                          stations, target, weights or losses.LossWeights(), mode=mode)
     return Part(str(case_path), str(curve_path), tuple(sets), case, setup, problem,
                 (e_meas, s_meas), meas_st, final)
 

@@ -88,10 +88,10 @@ def _check_mode(mode: str) -> None:
 
 
 def _dummy_target(stations: curves.Stations, dtype) -> losses.Target:
-    one = jnp.ones((), dtype)
-    return losses.Target(strain=jnp.asarray(stations.strain, dtype),
-                         stress=jnp.ones(stations.n, dtype), mask=jnp.ones(stations.n, dtype),
-                         peak=one, peak_strain=one, modulus=one)
+    one, ones = jnp.ones((), dtype), jnp.ones(stations.n, dtype)
+    return losses.Target(strain=jnp.asarray(stations.strain, dtype), stress=ones, mask=ones,
+                         peak=one, peak_strain=one, modulus=one, post=ones, tail=ones,
+                         drop_strain=one, residual=one, energy=one)
 
 
 def sampled_curve(model: Model, params: Params, state: State, n_steps: int,

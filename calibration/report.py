@@ -100,6 +100,8 @@ def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
     x = transforms.from_latent_np(specs, z)
     slope = transforms.latent_slope(specs, z)
     chi2 = float(r @ r)
+    # rows of a zero-weight term (all-zero residual and Jacobian) carry no data
+    m = int(np.count_nonzero(np.any(Jz != 0, axis=1) | (np.asarray(r) != 0)))
     dof = max(m - p, 1)
     redchi = chi2 / dof
     covz = redchi * np.linalg.pinv(Jz.T @ Jz, rcond=1e-15, hermitian=True)

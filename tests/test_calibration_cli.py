@@ -36,9 +36,11 @@ def test_calibrate_writes_fit_json_and_figures(tmp_path, capsys):
     out = tmp_path / "fit"
     args = cli.parse_args(_argv(out, "--iterations", "2", "--method", "adam", "--screen", "1",
                                 "--start", "cohesion_MPa=13.5",
-                                "--start", "weibull_m=8.5"))
+                                "--start", "weibull_m=8.5", "--weight", "residual=0.3"))
     assert cli.main_calibrate(args) == 0
     res = json.loads((out / "fit.json").read_text())
+    assert res["loss_weights"]["residual"] == pytest.approx(0.3)
+    assert res["loss_weights"]["energy"] == 0.0 and "residual_error" in res["loss_terms"]
     for key in ("parameters", "loss_history", "converged", "start", "units", "iterations",
                 "laplace_std", "correlation", "sensitivity", "loss_terms", "stations"):
         assert key in res, key
@@ -63,6 +65,10 @@ def test_calibrate_errors_name_the_option(tmp_path):
         cli.main_calibrate(cli.parse_args(_argv(tmp_path, "--iterations", "-1")))
     with pytest.raises(ValueError, match="not among the fitted"):
         cli.main_calibrate(cli.parse_args(_argv(tmp_path, "--start", "friction_angle_deg=40")))
+    with pytest.raises(ValueError, match="--weight 'energie=1'.*drop_strain"):
+        cli.main_calibrate(cli.parse_args(_argv(tmp_path, "--weight", "energie=1")))
+    with pytest.raises(ValueError, match="loss weight energy = -1.0 is out of range"):
+        cli.main_calibrate(cli.parse_args(_argv(tmp_path, "--weight", "energy=-1")))
 
 
 def test_experiment_cases_build():

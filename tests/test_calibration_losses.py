@@ -61,7 +61,7 @@ def test_residuals_and_loss_match_numpy():
     expect = np.concatenate([
         np.sqrt(1.0 / n) * (sim - meas) / peak,
         [np.sqrt(0.7) * (sim.max() - peak) / peak, np.sqrt(0.3) * (ep_s - ep_m) / ep_m,
-         np.sqrt(0.2) * (E_s - E_m) / E_m]])
+         np.sqrt(0.2) * (E_s - E_m) / E_m, 0.0, 0.0, 0.0]])  # post-peak weights 0
     np.testing.assert_allclose(r, expect, rtol=1e-9, atol=1e-15)
     L = float(losses.loss(jnp.asarray(sim), t, w))
     nrmse = np.sqrt(np.mean((sim - meas) ** 2)) / peak
@@ -75,6 +75,51 @@ def test_residuals_and_loss_match_numpy():
     assert float(losses.loss(jnp.asarray(meas), t, w)) == pytest.approx(0.0, abs=1e-28)
     g = jax.grad(lambda s: losses.loss(s, t, w))(jnp.asarray(sim))
     assert np.all(np.isfinite(np.asarray(g)))
+
+
+def _np_post_peak(e, s, meas, tau=0.02):
+    """Post-peak features of `s` on the stations of the measured curve `meas` (plain numpy)."""
+    peak, i_pk = meas.max(), int(np.argmax(meas))
+    post = np.arange(e.size) >= i_pk
+    tail = post & (e >= e[i_pk] + 0.75 * (e[-1] - e[i_pk]))
+    gaps = np.diff(e)
+    de = 0.5 * (np.r_[gaps[0], gaps] + np.r_[gaps, gaps[-1]])
+    above = 1.0 / (1.0 + np.exp(-(s - 0.5 * peak) / (tau * peak)))
+    drop = np.sum(de[post] * above[post])
+    residual = s[tail].mean()
+    ee, ss = e[i_pk:], s[i_pk:]
+    energy = np.sum(0.5 * (ss[1:] + ss[:-1]) * np.diff(ee))
+    return drop, residual, energy
+
+
+def test_post_peak_features_match_numpy():
+    """Drop strain, residual level and post-peak energy against numpy, on a curve that drops to
+    a residual plateau; the weighted residuals, zero on the measured curve itself."""
+    e = np.linspace(2e-4, 1.2e-2, 40)
+    meas = 6e9 * e * np.exp(-((e / 5e-3) ** 4)) + 4e6 * (e > 5e-3) * (1 - np.exp(-(e / 6e-3) ** 6))
+    sim = meas * (1 + 0.03 * np.sin(300 * e)) + 1e6 * (e > 8e-3)
+    w = losses.LossWeights(drop_strain=0.5, residual=0.4, energy=0.3)
+    t = losses.make_target(e, meas)
+    peak = meas.max()
+    ep_m = _np_softargmax(e, meas, peak, 0.02)
+    for name, got, want in zip(("drop", "residual", "energy"),
+                               (t.drop_strain, t.residual, t.energy), _np_post_peak(e, meas, meas),
+                               strict=True):
+        np.testing.assert_allclose(float(got), want, rtol=1e-12, err_msg=name)
+    d, r, W = _np_post_peak(e, sim, meas)
+    dm, rm, Wm = _np_post_peak(e, meas, meas)
+    expect = [np.sqrt(0.5) * (d - dm) / ep_m, np.sqrt(0.4) * (r - rm) / peak,
+              np.sqrt(0.3) * (W - Wm) / (peak * ep_m)]
+    res = np.asarray(losses.residuals(jnp.asarray(sim), t, w))
+    np.testing.assert_allclose(res[-3:], expect, rtol=1e-9, atol=1e-15)
+    assert all(abs(v) > 1e-3 for v in expect)  # the perturbation is seen by every feature
+    terms = losses.loss_terms(sim, t, w)
+    np.testing.assert_allclose(terms["residual_error"], (r - rm) / peak, rtol=1e-9)
+    assert float(losses.loss(jnp.asarray(meas), t, w)) == pytest.approx(0.0, abs=1e-28)
+    g = jax.grad(lambda s: losses.loss(s, t, w))(jnp.asarray(sim))
+    assert np.all(np.isfinite(np.asarray(g))) and np.any(np.asarray(g)[-10:] != 0)
+    with pytest.raises(ValueError, match="energy"):
+        losses.LossWeights(energy=-0.1)
 
 
 def test_weights_and_window_are_checked():
