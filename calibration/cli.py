@@ -97,6 +97,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="weight of a loss term (repeatable, >= 0): curve (1), peak_stress (1), "
                         "peak_strain (0.5), modulus (0.1), and the post-peak features "
                         "drop_strain, residual, energy (0 each); see docs/calibration.md")
+    p.add_argument("--profile", type=int, default=0, metavar="K",
+                   help="after the fit, profile the worst-determined parameter: refit the "
+                        "others with it pinned at K latent steps each side (1-5: +-2.5, 5, "
+                        "10, 20, 40 %%; 2K short fits; 0: none, default)")
     p.add_argument("--no-figures", action="store_true", help="write fit.json only")
     p.add_argument("--out", default=None, help="output folder (default calibrations/<case>)")
     p.set_defaults(func=main_calibrate)
@@ -131,6 +135,8 @@ def _check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--iterations = {args.iterations} is out of range: allowed >= 0")
     if args.stations < 4:
         raise ValueError(f"--stations = {args.stations} is out of range: allowed >= 4")
+    if not 0 <= args.profile <= 5:
+        raise ValueError(f"--profile = {args.profile} is out of range: allowed 0 (none) to 5")
     if args.screen < 1:
         raise ValueError(f"--screen = {args.screen} is out of range: allowed >= 1")
     if args.multi_start < 1:
@@ -226,6 +232,28 @@ def _run_fit(args, problem, z0, out: Path, names):
     return best, results, z0
 
 
+def _profile(args, problem, z, rep, specs) -> dict | None:
+    """`--profile`: the profile of the worst-determined parameter (calibration/profile.py)."""
+    if not args.profile:
+        return None
+    from calibration import profile as profiling
+
+    k = profiling.worst_parameter(rep)
+    steps = profiling.DEFAULT_STEPS[: args.profile]
+    iterations = min(args.iterations, profiling.REFIT_ITERATIONS)
+    print(f"profile of {specs[k].name}: {2 * len(steps)} refits of the others "
+          f"({iterations} LM iterations each)")
+    return profiling.profile(problem, z, k, rep["chi2"], rep["dof"], level=rep["level"],
+                             offsets=[sg * d for d in steps for sg in (-1, 1)],
+                             iterations=iterations)
+
+
+def profile_lines(prof: dict, unit: str) -> list[str]:
+    from calibration import profile as profiling
+
+    return profiling.format_profile(prof, unit)
+
+
 def main_calibrate(args: argparse.Namespace) -> int:
     """Run the calibration described by parsed arguments; returns the exit status (0)."""
     _check_args(args)
@@ -258,6 +286,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
     best, all_results, z_fit0 = _run_fit(args, problem, z0, out, problem.names)
     r, Jz, _, _ = problem.outputs_jacobian(best.z)
     rep = report.uncertainty(specs, best.z, r, Jz)
+    prof = _profile(args, problem, best.z, rep, specs)
     info = analysis.analyse(problem, best.z)
     # one uncertainty everywhere: the report's (latent coordinate; NaN -> null where unbounded)
     sd = [math.nan if s is None else s for s in rep["std"]]
@@ -322,9 +351,13 @@ def main_calibrate(args: argparse.Namespace) -> int:
                 analysis=info, title=f"{p.case['meta']['name']}: {Path(p.curve_path).name}")
     first = result["curves"][0]
     result.update(loss_terms=first["loss_terms"], stations=first["stations"], run=first["run"])
+    if prof is not None:
+        result["profile"] = prof
     with atomic_path(out / "fit.json") as tmp:
         tmp.write_text(json.dumps(_jsonable(result), indent=1))
     text = report.format_report(rep, x0, specs)
+    if prof is not None:
+        text += "\n" + "\n".join(profile_lines(prof, specs[prof["index"]].unit))
     with atomic_path(out / "report.txt") as tmp:
         tmp.write_text(text + "\n", encoding="utf-8")
     files.append(out / "report.txt")

@@ -119,3 +119,24 @@ def test_run_curve_round_trips_through_calibrate(tmp_path, capsys):
     peak = max(st["measured_stress_MPa"])
     np.testing.assert_allclose(np.interp(st["strain"], e, s), st["fitted_stress_MPa"],
                                atol=1e-3 * peak)
+
+
+def test_profile_of_the_worst_parameter_in_fit_json(tmp_path, capsys):
+    """`--profile 1` after a short 2-parameter fit on the tiny scene (2 one-iteration refits:
+    the wiring; the profile's numbers are tested in test_calibration_profile.py): written to
+    fit.json and report.txt, pinned at +-2.5 % latent of the fitted value."""
+    out = tmp_path / "fit"
+    args = cli.parse_args(_argv(out, "--iterations", "1", "--screen", "1", "--profile", "1",
+                                "--no-figures", fit="cohesion_MPa,weibull_m"))
+    assert cli.main_calibrate(args) == 0
+    res = json.loads((out / "fit.json").read_text())
+    prof = res["profile"]
+    assert prof["name"] in ("cohesion_MPa", "weibull_m") and len(prof["rows"]) == 2
+    assert prof["best"] == pytest.approx(res["parameters"][prof["name"]])
+    assert [r["offset"] for r in prof["rows"]] == [-0.025, 0.025]
+    lo, hi = prof["interval"]
+    assert (lo is None or lo < prof["best"]) and (hi is None or hi > prof["best"])
+    assert f"profile of {prof['name']}" in (out / "report.txt").read_text()
+    assert "profile interval" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="--profile = 6 is out of range"):
+        cli.main_calibrate(cli.parse_args(_argv(out, "--profile", "6")))
