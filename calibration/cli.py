@@ -327,12 +327,21 @@ def main_calibrate(args: argparse.Namespace) -> int:
         y_fit, e_fit, s_fit = pb.curve(best.z)
         fitted = report.fitted_case(p.case, specs, best.values, pb.params_at(best.z))
         toml = out / ("fitted_case.toml" if k == 0 else f"fitted_case_{k}.toml")
-        with atomic_path(toml) as tmp:
-            tmp.write_text(config.case_to_toml(fitted), encoding="utf-8")
-        files.append(toml)
+        try:
+            text = config.case_to_toml(fitted)
+        except ValueError as err:  # e.g. a derived log10 k beyond the case key's range
+            warning = (f"the fitted parameters make an invalid case ({err}); {toml.name} is "
+                       "not written")
+            print(f"warning: {warning}")
+            result["warnings"].append(warning)
+            toml = None
+        else:
+            with atomic_path(toml) as tmp:
+                tmp.write_text(text, encoding="utf-8")
+            files.append(toml)
         result["curves"].append({
             "case": p.case_path, "curve": p.curve_path, "sets": list(p.sets),
-            "resolved_case": p.case, "fitted_case_toml": toml.name,
+            "resolved_case": p.case, "fitted_case_toml": None if toml is None else toml.name,
             "loss_terms": losses.loss_terms(y_fit, pb.target, pb.weights),
             "run": {"particles": p.setup.particles.n, "n_steps": p.setup.n_steps,
                     "dt_s": p.setup.dt_s, "final_strain": p.final_strain},

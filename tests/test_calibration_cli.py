@@ -121,10 +121,22 @@ def test_run_curve_round_trips_through_calibrate(tmp_path, capsys):
                                atol=1e-3 * peak)
 
 
-def test_profile_of_the_worst_parameter_in_fit_json(tmp_path, capsys):
+def test_profile_of_the_worst_parameter_in_fit_json(tmp_path, capsys, monkeypatch):
     """`--profile 1` after a short 2-parameter fit on the tiny scene (2 one-iteration refits:
     the wiring; the profile's numbers are tested in test_calibration_profile.py): written to
-    fit.json and report.txt, pinned at +-2.5 % latent of the fitted value."""
+    fit.json and report.txt, pinned at +-2.5 % latent of the fitted value. Also: fitted values
+    that make an invalid case (a derived log10 k of 255) still leave fit.json, with a
+    warning and no fitted_case.toml."""
+    from calibration import report
+
+    fitted_case = report.fitted_case
+
+    def beyond_range(*args):
+        case = fitted_case(*args)
+        case["material"]["weibull_log10_k"] = 255.2
+        return case
+
+    monkeypatch.setattr(report, "fitted_case", beyond_range)
     out = tmp_path / "fit"
     args = cli.parse_args(_argv(out, "--iterations", "1", "--screen", "1", "--profile", "1",
                                 "--no-figures", fit="cohesion_MPa,weibull_m"))
@@ -137,6 +149,10 @@ def test_profile_of_the_worst_parameter_in_fit_json(tmp_path, capsys):
     lo, hi = prof["interval"]
     assert (lo is None or lo < prof["best"]) and (hi is None or hi > prof["best"])
     assert f"profile of {prof['name']}" in (out / "report.txt").read_text()
-    assert "profile interval" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "profile interval" in printed
+    assert res["curves"][0]["fitted_case_toml"] is None and not (out / "fitted_case.toml").exists()
+    assert any("weibull_log10_k" in w and "not written" in w for w in res["warnings"])
+    assert "warning: the fitted parameters make an invalid case" in printed
     with pytest.raises(ValueError, match="--profile = 6 is out of range"):
         cli.main_calibrate(cli.parse_args(_argv(out, "--profile", "6")))
