@@ -12,7 +12,8 @@ tensile- and shear-failed particle counts at the end, a stress-noise measure and
 (compile included; a number measured while other work runs is contaminated). Noise: at the last
 state before the peak, the RMS of sigma_yy minus its kernel-weighted local mean over the intact
 particles (no damage above 0.01, no plastic strain) farther than 3 dx from a failed one, in MPa;
-and the number of isolated failed particles (no failed particle within 1.5 dx).
+and the number of isolated failed particles (no failed particle within 1.5 dx); the same two at
+the last snapshot (columns n_end, i_end).
 Extra --set overrides apply to every run (e.g. --set numerics.xsph_eps=0).
 """
 
@@ -36,22 +37,37 @@ def grid(quick: bool) -> list[tuple[float, float, float]]:
             for c in (0.45, 0.3, 0.15, 0.075)]
 
 
-def _noise(model, snap: dict) -> tuple[float, int]:
-    """(RMS of sigma_yy about its local mean in intact regions, MPa; isolated failed count)."""
+def _kernel_w(q: np.ndarray) -> np.ndarray:
+    """Unnormalised cubic spline of q = r / h (the normalisation cancels in a weighted mean)."""
+    return np.where(q < 2, np.where(q < 1, 1 - 1.5 * q**2 + 0.75 * q**3, 0.25 * (2 - q) ** 3), 0.0)
+
+
+def _noise(model, snap: dict, block: int = 2048) -> tuple[float, int]:
+    """(RMS of sigma_yy about its local mean in intact regions, MPa; isolated failed count).
+
+    Distances are taken in row blocks of `block` particles, so memory stays at block x N floats
+    (dx 0.5 mm: 20,000 particles).
+    """
     pos, syy = snap["positions"], snap["stress"][:, 1]
     failed = snap["fail_mode"] > 0
     damaged = failed | (snap["damage"] > 0.01) | (snap["plastic_strain"] > 0)
-    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
-    h = model.h_m
-    q = d / h
-    w = np.where(q < 2, np.where(q < 1, 1 - 1.5 * q**2 + 0.75 * q**3, 0.25 * (2 - q) ** 3), 0.0)
-    mean = (w @ syy) / w.sum(axis=1)
-    near_failed = (d[:, failed] < 3 * model.dx_m).any(axis=1) if failed.any() else \
-        np.zeros(len(syy), bool)
+    h, dx, n = model.h_m, model.dx_m, len(syy)
+    mean = np.empty(n)
+    near_failed = np.zeros(n, bool)
+    isolated_f = np.ones(n, bool)
+    pf = pos[failed]
+    for a in range(0, n, block):
+        d = np.linalg.norm(pos[a:a + block, None, :] - pos[None, :, :], axis=-1)
+        w = _kernel_w(d / h)
+        mean[a:a + block] = (w @ syy) / w.sum(axis=1)
+        if len(pf):
+            df = np.linalg.norm(pos[a:a + block, None, :] - pf[None, :, :], axis=-1)
+            near_failed[a:a + block] = (df < 3 * dx).any(axis=1)
+            # a failed particle is isolated when no OTHER failed particle lies within 1.5 dx
+            isolated_f[a:a + block] = (df < 1.5 * dx).sum(axis=1) <= 1
     intact = ~damaged & ~near_failed
     rms = float(np.sqrt(np.mean((syy - mean)[intact] ** 2)) / 1e6) if intact.any() else np.nan
-    dff = d[np.ix_(failed, failed)] + np.eye(int(failed.sum())) * 1e9
-    isolated = int(np.sum(~(dff < 1.5 * model.dx_m).any(axis=1))) if failed.any() else 0
+    isolated = int(np.sum(isolated_f & failed))
     return rms, isolated
 
 
@@ -73,6 +89,7 @@ def run_one(dx_mm: float, cfl: float, angle_deg: float, sets: list[str]) -> dict
     first = next((sn for sn in snaps if np.any(sn["fail_mode"] == 1)), None)
     pre = [sn for sn in snaps if sn["time_s"] <= t[k]] or snaps[:1]
     rms, isolated = _noise(s.model, pre[-1])
+    rms_end, isolated_end = _noise(s.model, snaps[-1])
     fm = snaps[-1]["fail_mode"]
     e15 = 1.5 * e[k]
     return {
@@ -81,7 +98,8 @@ def run_one(dx_mm: float, cfl: float, angle_deg: float, sets: list[str]) -> dict
         "crack_init_MPa": float(np.interp(first["time_s"], t, sy)) if first else None,
         "stress_1p5_MPa": float(np.interp(e15, e, sy)) if e15 <= e[-1] else None,
         "n_tensile": int(np.sum(fm == 1)), "n_shear": int(np.sum(fm == 2)),
-        "noise_rms_MPa": rms, "isolated_failed": isolated, "wall_s": wall,
+        "noise_rms_MPa": rms, "isolated_failed": isolated,
+        "noise_rms_end_MPa": rms_end, "isolated_failed_end": isolated_end, "wall_s": wall,
     }
 
 
@@ -91,12 +109,14 @@ def _fmt(x, f: str) -> str:
 
 def _print(rows: list[dict]) -> None:
     print(f"{'flaw':>5} {'dx':>5} {'cfl':>6} {'peak':>7} {'e_pk %':>7} {'init':>7} "
-          f"{'1.5 e':>7} {'tens':>5} {'shear':>5} {'noise':>6} {'isol':>5} {'wall s':>7}")
+          f"{'1.5 e':>7} {'tens':>5} {'shear':>5} {'noise':>6} {'isol':>5} {'n_end':>6} "
+          f"{'i_end':>5} {'wall s':>7}")
     for r in rows:
         print(f"{r['flaw_deg']:>5.0f} {r['dx_mm']:>5.2f} {r['cfl']:>6.3f} {r['peak_MPa']:>7.2f} "
               f"{100 * r['peak_strain']:>7.3f} {_fmt(r['crack_init_MPa'], '7.2f')} "
               f"{_fmt(r['stress_1p5_MPa'], '7.2f')} {r['n_tensile']:>5d} {r['n_shear']:>5d} "
-              f"{r['noise_rms_MPa']:>6.2f} {r['isolated_failed']:>5d} {r['wall_s']:>7.1f}")
+              f"{r['noise_rms_MPa']:>6.2f} {r['isolated_failed']:>5d} "
+              f"{r['noise_rms_end_MPa']:>6.2f} {r['isolated_failed_end']:>5d} {r['wall_s']:>7.1f}")
 
 
 def main(argv=None) -> int:

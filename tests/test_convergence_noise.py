@@ -1,0 +1,65 @@
+"""The stress-noise measure of benchmarks/convergence.py on synthetic lattice fields (no run).
+
+Lattice 30 x 30 at dx 1 mm, h = 1.3 dx. A uniform sigma_yy has no noise; a particle-scale
+checkerboard of amplitude A has an RMS about its kernel-weighted local mean of order A (the
+local mean of a checkerboard is a small fraction of A); a lone failed particle is isolated, two
+neighbours are not; intact particles within 3 dx of a failed one are left out of the RMS.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DX_M = 1e-3
+MODEL = SimpleNamespace(h_m=1.3 * DX_M, dx_m=DX_M)
+STRESS_PA = 10e6  # axial stress scale of the default case near its peak
+
+
+def _convergence():
+    path = ROOT / "benchmarks" / "convergence.py"
+    spec = importlib.util.spec_from_file_location("convergence", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+C = _convergence()
+
+
+def _snap(syy: np.ndarray, failed: tuple[int, ...] = ()) -> dict:
+    n = 30
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    pos = np.stack([(i.ravel() + 0.5) * DX_M, (j.ravel() + 0.5) * DX_M], axis=1)
+    stress = np.zeros((n * n, 4))
+    stress[:, 1] = syy(i.ravel(), j.ravel())
+    mode = np.zeros(n * n, np.int32)
+    mode[list(failed)] = 1
+    return {"positions": pos, "stress": stress, "fail_mode": mode,
+            "damage": np.where(mode > 0, 1.0, 0.0), "plastic_strain": np.zeros(n * n)}
+
+
+def test_uniform_field_has_no_noise_and_no_failed_particle():
+    rms, isolated = C._noise(MODEL, _snap(lambda i, j: -STRESS_PA + 0 * i), block=128)
+    assert rms < 1e-9 * STRESS_PA / 1e6
+    assert isolated == 0
+
+
+def test_checkerboard_noise_is_of_the_order_of_its_amplitude():
+    amp = 1e6
+    rms, _ = C._noise(MODEL, _snap(lambda i, j: -STRESS_PA + amp * (-1.0) ** (i + j)), block=128)
+    assert 0.5 * amp / 1e6 < rms < 1.5 * amp / 1e6
+
+
+def test_isolated_failed_particles_are_counted_and_their_region_left_out():
+    lone, pair = 15 * 30 + 15, (5 * 30 + 5, 5 * 30 + 6)
+    # a large stress spike at the failed particles only: outside 3 dx it must not show in the RMS
+    syy = lambda i, j: -STRESS_PA + 50e6 * (((i == 15) & (j == 15)) | ((i == 5) & (j <= 6)  # noqa: E731
+                                               & (j >= 5)))
+    rms, isolated = C._noise(MODEL, _snap(syy, failed=(lone, *pair)), block=128)
+    assert isolated == 1
+    assert rms < 1e-9 * STRESS_PA / 1e6
