@@ -366,6 +366,7 @@ def build(case: Mapping[str, Any]) -> Setup:
         dx_m=dx,
         **{field: case[sec][key] for field, (sec, key, _) in model_keys().items()},
         sharpness=None if mod["sharpness"] == 0 else mod["sharpness"],
+        damage_length_m=mod["damage_length_mm"] * 1e-3,
         neighbour_capacity=max(capacity, 4),
     )
     if capacity == 0:

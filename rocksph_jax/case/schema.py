@@ -207,6 +207,14 @@ DEFAULTS: dict[str, dict[str, Key]] = {
             choices=("tension", "all"),
             model="artificial_stress_where",
         ),
+        "damage_length_mm": Key(
+            0.0,
+            "mm",
+            "Non-local length l_c of the strain that drives the Grady-Kipp damage (averaged by "
+            "n = round(l_c^2 / h^2 - 1) kernel passes, docs/failure.md); 0 = local (the paper). "
+            "1.3 (= h at dx 1 mm) keeps dx 1 mm as it is and makes finer dx converge.",
+            lo=0.0, note="<= min(width_mm, height_mm) / 4",
+        ),
         "xsph": Key(True, "", "XSPH velocity smoothing (eq. 17, sign corrected).", model="xsph"),
         "tension": Key(
             "paper",

@@ -33,7 +33,9 @@ import numpy as np
 
 from rocksph_jax.sph import contact, neighbours, physics
 from rocksph_jax.sph.loading import platen_displacement, platen_velocity
+from rocksph_jax.sph.materials.grady_kipp import local_tensile_strain
 from rocksph_jax.sph.materials.mixed import constitutive_update
+from rocksph_jax.sph.materials.regularisation import nonlocal_strain, smoothing_passes
 from rocksph_jax.sph.state import FAIL_NONE, FAIL_SHEAR, FAIL_TENSILE, Model, Params, State
 
 __all__ = ["Record", "step", "simulate", "initial_state", "cell_grid", "rebuild_neighbours"]
@@ -128,6 +130,16 @@ def _forces(model: Model, params: Params, state: State, pairs, v, sigma_eff, tim
     return acc, (pf.top_n, pf.bottom_n, pf.top_t)
 
 
+def _damage_strain(model: Model, params: Params, state: State, pairs) -> jax.Array | None:
+    """The non-local tensile strain (N,) that drives the damage, or None (local form)."""
+    if not model.damage or smoothing_passes(model.damage_length_m, model.h_m) == 0:
+        return None
+    eps = local_tensile_strain(state.sigma, params)
+    volume = state.mass_kg_m / state.rho
+    return nonlocal_strain(eps, state.damage, pairs.idx, pairs.w, volume, model.h_m,
+                           model.damage_length_m)
+
+
 @partial(jax.named_call, name="sph_step")
 def step(model: Model, params: Params, state: State):
     """Advance one time step. Returns (state, (top_n, bottom_n, top_t)) platen reactions (N/m)."""
@@ -146,7 +158,8 @@ def step(model: Model, params: Params, state: State):
     )
     rho = state.rho + dt * physics.density_rate(pairs, v_half, state.mass_kg_m, ghosts)
     sigma, sigma_eff, eps_p, dcbrt, fail = constitutive_update(
-        model, params, state.sigma, state.eps_p, state.damage_cbrt, state.fail_mode, grad_v, dt
+        model, params, state.sigma, state.eps_p, state.damage_cbrt, state.fail_mode, grad_v, dt,
+        _damage_strain(model, params, state, pairs),
     )
     state = state.replace(rho=rho, sigma=sigma, eps_p=eps_p, damage_cbrt=dcbrt, fail_mode=fail)
     xsph_dv = state.xsph_dv

@@ -47,6 +47,9 @@ class Model:
     `nbrs.overflow`); False runs the ghost pass over every particle (the reference; same
     results to round-off, about twice the step cost).
 
+    `damage_length_m` l_c > 0 drives the Grady-Kipp damage by the tensile strain averaged over
+    l_c instead of the particle's own (`materials.regularisation`); 0 is the paper's local form.
+
     Geometry in metres. `sharpness=None` selects the hard switches of the paper; a positive float
     selects smooth twins (softplus / sigmoid / tanh) whose width is `1/sharpness` in the natural
     scale of each switch, for differentiable runs. Larger is closer to hard.
@@ -68,6 +71,7 @@ class Model:
     ghost_capacity: int | None = None
     tension: Literal["paper", "cap"] = "paper"
     artificial_stress_where: Literal["tension", "all"] = "tension"
+    damage_length_m: float = 0.0
     sharpness: float | None = None
     dtype: Literal["float32", "float64"] = "float32"
     neighbour_capacity: int = 32
@@ -106,6 +110,12 @@ class Model:
             "model.artificial_stress_where",
             "'tension' or 'all'",
             self.artificial_stress_where,
+        )
+        _check(
+            0.0 <= self.damage_length_m <= min(self.width_m, self.height_m) / 4,
+            "model.damage_length",
+            "[0, min(width, height) / 4] m",
+            self.damage_length_m,
         )
         _check(
             self.sharpness is None or self.sharpness > 0,

@@ -110,6 +110,7 @@ def constitutive_update(
     fail_mode: jax.Array,
     grad_v: jax.Array,
     dt: jax.Array | float,
+    eps_drive: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
     """One constitutive step: (sigma_new, sigma_eff, eps_p_new, damage_cbrt_new, fail_mode_new).
 
@@ -117,13 +118,16 @@ def constitutive_update(
     grad_v (N, 2, 2) 1/s; dt scalar s. sigma_eff (N, 4) is the weakened stress for the momentum
     equation (= sigma_new without damage). Physics off in `model` is not traced. fail_mode: 1
     when D >= 0.5 first, 2 when eps_p >= 0.5 eps_t first (1 wins a tie); never overwritten.
+    eps_drive (N,): the tensile strain that drives the damage (the non-local average of
+    `regularisation.nonlocal_strain`); None: the local strain of sigma (the paper's form).
     """
     trial = materialise(
         sigma + dt * jaumann_rate(sigma, grad_v, params.bulk_modulus_pa, params.shear_modulus_pa)
     )
     damage = None
     if model.damage:
-        rate = damage_cbrt_rate(local_tensile_strain(sigma, params), params, model.sharpness)
+        eps = local_tensile_strain(sigma, params) if eps_drive is None else eps_drive
+        rate = damage_cbrt_rate(eps, params, model.sharpness)
         damage_cbrt = jnp.minimum(damage_cbrt + dt * rate, 1.0)
         damage = materialise(damage_cbrt**3)
     if model.plasticity:
