@@ -105,6 +105,7 @@ def test_docs_defaults_page_is_up_to_date():
         ("[loading]\nplaten_speed_m_s = 0\n", "loading.platen_speed_m_s", ("(0, inf)",)),
         ("[model]\ntension = 'bui'\n", "model.tension", ("'paper', 'cap'",)),
         ("[model]\nsharpness = -1\n", "model.sharpness", ("[0, inf)",)),
+        ("[model]\ndamage_length_mm = -1\n", "model.damage_length_mm", ("[0, inf)",)),
         ("[[flaws]]\nwidth_mm = 20\n", "flaws[0].width_mm", ("length_mm = 14.0",)),
         ("[[flaws]]\nwidth_mm = 0.5\n", "flaws[0].width_mm", ("dx_mm = 1.0",)),
         ("[[flaws]]\ncentre_mm = [3, 50]\n", "flaws[0].centre_mm", ("ligament",)),
@@ -218,6 +219,10 @@ def test_build_options():
                                    "numerics.dtype=float64"]))  # conftest enables x64
     assert setup.model.sharpness == 50.0 and setup.model.neighbour_capacity == 64
     assert setup.params.cohesion_pa.dtype == jnp.float64
+    setup = build(load_case(None, ["model.damage_length_mm=0.9"]))
+    assert setup.model.damage_length_m == pytest.approx(0.9e-3, rel=1e-12)  # mm -> m
+    with raises("model.damage_length_mm", "min(width_mm, height_mm) / 4"):
+        build(load_case(None, ["model.damage_length_mm=20"]))  # 50 mm wide: at most 12.5
 
 
 def test_float64_without_x64_is_refused():

@@ -113,9 +113,9 @@ class Model:
         )
         _check(
             0.0 <= self.damage_length_m <= min(self.width_m, self.height_m) / 4,
-            "model.damage_length",
-            "[0, min(width, height) / 4] m",
-            self.damage_length_m,
+            "model.damage_length_mm",
+            "[0, min(width_mm, height_mm) / 4]",
+            self.damage_length_m * 1e3,
         )
         _check(
             self.sharpness is None or self.sharpness > 0,
