@@ -210,9 +210,9 @@ DEFAULTS: dict[str, dict[str, Key]] = {
         "damage_length_mm": Key(
             0.0,
             "mm",
-            "Non-local length l_c of the strain that drives the Grady-Kipp damage (averaged by "
-            "n = round(l_c^2 / h^2 - 1) kernel passes, docs/failure.md); 0 = local (the paper). "
-            "1.3 (= h at dx 1 mm) keeps dx 1 mm as it is and makes finer dx converge.",
+            "Non-local length l_c of the carried tensile strain that drives the Grady-Kipp "
+            "damage (n = round(l_c^2 / h^2 - 1) kernel passes, docs/failure.md); 0 = local (the "
+            "paper). 0.9 is recommended below dx 1 mm (no pass, the local law, while h >= l_c).",
             lo=0.0, note="<= min(width_mm, height_mm) / 4",
         ),
         "xsph": Key(True, "", "XSPH velocity smoothing (eq. 17, sign corrected).", model="xsph"),
