@@ -96,3 +96,29 @@ def test_a_cracked_particle_does_not_spread_its_opening():
     others = np.delete(out, k)
     assert others.max() <= E_SCALE * (1 + 1e-12)
     assert others.min() > 0.5 * E_SCALE  # one missing neighbour of ~20 lowers it a little
+
+
+SCENE = ["specimen.width_mm=10", "specimen.height_mm=20", "flaws.0.length_mm=4",
+         "flaws.0.width_mm=1", "flaws.0.centre_mm=[5.0,10.0]", "loading.platen_speed_m_s=2.0",
+         "loading.final_strain=0.003"]
+
+
+def _run(dx_mm: float, *sets: str):
+    from rocksph_jax import initial_state, run_chunked
+    from tests._sph import setup
+
+    s = setup(None, *SCENE, f"specimen.dx_mm={dx_mm}", *sets)
+    st = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
+    return run_chunked(s.model, s.params, st, s.n_steps, chunk_steps=s.n_steps,
+                       progress=False).state
+
+
+def test_no_pass_at_dx_1mm_takes_the_local_path():
+    """At dx 1 mm (h = 1.3 mm > l_c) the step gets no drive strain: the local code path, the
+    same compiled physics as l_c = 0."""
+    from rocksph_jax.sph import integrate
+    from tests._sph import setup
+
+    s = setup(None, *SCENE, "specimen.dx_mm=1", "model.damage_length_mm=0.9")
+    assert s.model.damage_length_m > 0
+    assert integrate._damage_strain(s.model, s.params, None, None) is None
