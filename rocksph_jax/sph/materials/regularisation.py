@@ -6,10 +6,11 @@ singular (sigma ~ K / sqrt(2 pi r)) and the tip particle samples it at r ~ dx / 
 grows as dx^(-1/2): at a finer dx the tip particle fails at a lower applied stress and the cracks
 run earlier, and the peak falls (docs/convergence.md, "Why the peak falls with dx").
 
-What. With `Model.damage_length_m` = l_c > 0 the strain that drives the damage is the local
-tensile strain eps_+ = max(sigma_1, 0) / E averaged over a fixed physical length l_c instead of
-one particle. The average is built from n passes of the normalised (Shepard) kernel average
-over each particle's neighbours and itself,
+What. With `Model.damage_length_m` = l_c > 0 the strain that drives the damage is the strain of
+the stress each particle carries, (1 - D) eps_+ with eps_+ = max(sigma_1, 0) / E of the matrix
+stress, averaged over a fixed physical length l_c and divided by the particle's own (1 - D). The
+average is built from n passes of the normalised (Shepard) kernel average over each particle's
+neighbours and itself,
 
     S[e]_i = (W_0 V_i e_i + sum_j W_ij V_j e_j) / (W_0 V_i + sum_j W_ij V_j),   V = m / rho,
 
@@ -17,18 +18,18 @@ which widens the averaging like a diffusion: after n passes its variance is (n +
 of one kernel, counting the kernel average the strain already carries through the velocity
 gradient. n is fixed by (n + 1) h^2 = l_c^2:
 
-    n = max(0, round(l_c^2 / h^2 - 1)),     eps_drive = S^n[eps_+]
+    n = max(0, round(l_c^2 / h^2 - 1)),     eps_drive = S^n[(1 - D) eps_+] / (1 - D)
 
-so the averaging length is l_c at every dx with h <= l_c, and the local law (n = 0) at the dx
-where h = l_c. l_c = 1.3 mm = h at dx 1 mm leaves the default case (dx 1 mm) unchanged and
-averages dx 0.5 mm over 3 passes, dx 0.25 mm over 15. Below h = l_c (coarser dx) no pass is
-made: the kernel is already wider than l_c. Smooth fields (the stress concentration at the
-rounded flaw tip, resolved from dx 1 mm on) are changed little; a singular tip field is cut off
-at l_c, so the strain of the tip process zone, and with it the crack growth, stops depending on
-dx once dx is below about l_c / 1.3.
+so the averaging length is l_c wherever h <= l_c; where the kernel is already wider (coarse dx)
+no pass is made and the local law runs unchanged. l_c = 0.9 mm: no pass at dx 1 and 2 mm, 1 at
+dx 0.5 mm, 7 at dx 0.25 mm. The carried strain, not the matrix strain, is averaged because a
+failed particle's matrix strain grows without bound as its crack opens and would push its
+intact neighbours to fail (the crack would spread); a particle with D = 1 adds nothing.
 
 The damage update itself (eq. 24 and its explicit step) is unchanged: only its strain argument
-is averaged. l_c = 0 (`model.damage_length_mm = 0`) is the paper's local form.
+is averaged. l_c = 0 (`model.damage_length_mm = 0`, the default) is the paper's local form.
+Measurements and limits (l_c must stay below the flaw-tip radius): docs/failure.md and
+docs/convergence.md.
 
 Shapes: N particles, K neighbour slots; idx, w (N, K) with w = 0 on padded slots; scalars (N,).
 """
