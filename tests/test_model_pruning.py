@@ -29,7 +29,7 @@ def _lowered(*sets):
         (["model.damage=false"], ["damage_cbrt_rate", "weaken"]),
         (["model.plasticity=false"], ["return_factors"]),
         (["model.artificial_stress=false"], ["artificial_stress_tensor"]),
-        (["model.xsph=false"], ["xsph_correction"]),
+        (["model.xsph=false"], ["xsph_pair_terms"]),
         (["model.friction=false"], ["_friction"]),
     ],
 )

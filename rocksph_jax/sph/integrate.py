@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rocksph_jax.sph import contact, neighbours, physics
+from rocksph_jax.sph import contact, fused, neighbours, physics
 from rocksph_jax.sph.loading import platen_displacement, platen_velocity
 from rocksph_jax.sph.materials.mixed import constitutive_update
 from rocksph_jax.sph.state import FAIL_NONE, FAIL_SHEAR, FAIL_TENSILE, Model, Params, State
@@ -101,23 +101,22 @@ def _flag_ghost_overflow(nbrs: neighbours.NeighbourList, ghosts) -> neighbours.N
 
 
 def _forces(model: Model, params: Params, state: State, pairs, v, sigma_eff, time_s, ghosts=None,
-            drift=None):
-    """Total acceleration (N, 2) and platen reactions at the state's positions. `drift` (N, 2)
-    the XSPH correction of the next drift (m/s; None: zero): the platen friction stops the
-    particles' drift velocity v + drift, with which they move along the platen."""
+            xsph: bool = False):
+    """Total acceleration (N, 2), platen reactions and, with `xsph`, the XSPH correction
+    (N, 2) of the next drift (m/s; else None) at the state's positions, from one momentum pass
+    per table (`fused.momentum`). The platen friction stops the particles' drift velocity
+    v + XSPH correction, with which they move along the platen."""
     mass = state.mass_kg_m
     as_w = None
     if model.artificial_stress:
         as_w = physics.artificial_stress_weight(model, params, sigma_eff, state.damage_cbrt)
-    acc = physics.acceleration(model, params, pairs, v, state.rho, mass, sigma_eff, as_w)
+    acc, acc_g, drift = fused.momentum(model, params, pairs, v, state.rho, mass, sigma_eff,
+                                       as_w, params.xsph_eps if xsph else None, ghosts)
     if not model.platens:
         zero = jnp.zeros((), acc.dtype)
-        return acc, (zero, zero, zero)
+        return acc, (zero, zero, zero), drift
     ghost_force = ghost_top = None
     if ghosts is not None:
-        acc_g = physics.ghost_acceleration(
-            model, params, ghosts, v, state.rho, mass, sigma_eff, as_w
-        )
         ghost_force, ghost_top = mass[:, None] * acc_g, ghosts.to_particles(ghosts.top)
     slip = v if drift is None else v + drift
     pf = contact.platen_forces(
@@ -125,7 +124,7 @@ def _forces(model: Model, params: Params, state: State, pairs, v, sigma_eff, tim
         mass[:, None] * acc,
     )
     acc = acc + pf.force / mass[:, None]
-    return acc, (pf.top_n, pf.bottom_n, pf.top_t)
+    return acc, (pf.top_n, pf.bottom_n, pf.top_t), drift
 
 
 @partial(jax.named_call, name="sph_step")
@@ -141,21 +140,18 @@ def step(model: Model, params: Params, state: State):
     pairs = physics.pair_geometry(model, state.X0, u, nbrs)
     ghosts = _ghosts(model, params, state.X0, u, nbrs, pairs, state.sigma, time_s)
     state = state.replace(nbrs=_flag_ghost_overflow(nbrs, ghosts))
-    grad_v = physics.velocity_gradient(
+    grad_v, rho_rate = fused.kinematics(
         pairs, v_half, state.mass_kg_m, state.rho, model.gradient_correction, ghosts
     )
-    rho = state.rho + dt * physics.density_rate(pairs, v_half, state.mass_kg_m, ghosts)
+    rho = state.rho + dt * rho_rate
     sigma, sigma_eff, eps_p, dcbrt, fail = constitutive_update(
         model, params, state.sigma, state.eps_p, state.damage_cbrt, state.fail_mode, grad_v, dt
     )
     state = state.replace(rho=rho, sigma=sigma, eps_p=eps_p, damage_cbrt=dcbrt, fail_mode=fail)
-    xsph_dv = state.xsph_dv
-    if model.xsph:
-        xsph_dv = physics.xsph_correction(
-            pairs, v_half, rho, state.mass_kg_m, params.xsph_eps, ghosts
-        )
-    acc, reactions = _forces(model, params, state, pairs, v_half, sigma_eff, time_s, ghosts,
-                             xsph_dv if model.xsph else None)
+    acc, reactions, xsph_dv = _forces(model, params, state, pairs, v_half, sigma_eff, time_s,
+                                      ghosts, model.xsph)
+    if xsph_dv is None:
+        xsph_dv = state.xsph_dv
     v = v_half + 0.5 * dt * acc
     speed = platen_velocity(time_s, params.platen_speed_m_s, params.ramp_time_s)
     work = state.work_j_m + (reactions[0] * speed * dt if model.platens else 0.0)
@@ -250,6 +246,6 @@ def initial_state(model: Model, params: Params, X0, edge_weight, v0=None, sigma0
         t0 = jnp.zeros((), dt)
         ghosts = _ghosts(model, params, X0, u, state.nbrs, pairs, sigma, t0)
         state = state.replace(nbrs=_flag_ghost_overflow(state.nbrs, ghosts))
-        acc, _ = _forces(model, params, state, pairs, v, sigma, t0, ghosts)
+        acc, _, _ = _forces(model, params, state, pairs, v, sigma, t0, ghosts)
         state = state.replace(acc=acc)
     return state

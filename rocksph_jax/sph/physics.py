@@ -31,6 +31,7 @@ __all__ = [
     "Pairs",
     "pair_geometry",
     "velocity_gradient",
+    "corrected_gradient",
     "density_rate",
     "acceleration",
     "xsph_correction",
@@ -136,6 +137,13 @@ def velocity_gradient(
                                   vi[:, 0], vi[:, 1])
         grad = [a + g.to_particles(b) for a, b in zip(grad, grad_g, strict=True)]
         B = [a + g.to_particles(b) for a, b in zip(B, B_g, strict=True)]
+    return corrected_gradient(grad, B, corrected)
+
+
+def corrected_gradient(grad: list[jax.Array], B: list[jax.Array], corrected: bool) -> jax.Array:
+    """grad_v (N, 2, 2) from the plain pair sums grad = (xx, xy, yx, yy) (N,) each, 1/s, and
+    B (the same order, dimensionless): grad @ B^-1 with `corrected`, else grad itself; where
+    |det B| <= 0.05 (isolated or nearly collinear neighbourhoods) plain SPH."""
     gxx, gxy, gyx, gyy = grad
     if not corrected:
         return jnp.stack([jnp.stack([gxx, gxy], -1), jnp.stack([gyx, gyy], -1)], -2)
