@@ -17,6 +17,13 @@ analysis (temp + argument + output bytes, MB), robust on CPU and GPU. `--quick` 
 grid (3 particle counts, up to 800 steps) takes tens of minutes on a CPU.
 `--json` prints one JSON list of rows (keys n_particles, n_steps, forward_s, jacfwd_s,
 reverse_s, forward_peak_mb, jacfwd_peak_mb, reverse_peak_mb) instead of the table.
+
+    python benchmarks/gradients.py --default [--dx-mm 1] [--json]
+
+the jacfwd / forward ratio of the default case (50 x 100 mm, 45 deg flaw, hard switches; dx
+1 mm: 4,972 particles) as in docs/performance.md: 100 steps from a state loaded by 200 steps,
+`jax.jacfwd` of the record curve w.r.t. the same 4 parameters, best of 3 calls each (compile
+excluded); rows dx_mm, n_particles, n_steps, forward_ms_per_step, jacfwd_ms_per_step, ratio.
 """
 
 from __future__ import annotations
@@ -97,13 +104,60 @@ def measure(dx_mm: float, n_steps: int, dtype: str = "float32") -> dict[str, flo
     return {k: row[k] for k in KEYS}
 
 
+def default_ratio(dx_mm: float = 1.0, n_steps: int = 100, repeats: int = 3) -> dict:
+    """jacfwd / forward wall time of the default case's record curve (see the docstring)."""
+    import jax
+    import jax.numpy as jnp
+
+    from rocksph_jax.case import config
+    from rocksph_jax.sph import integrate
+
+    s = config.build(config.load_case(None, [f"specimen.dx_mm={dx_mm}",
+                                             "numerics.record_every=20"]))
+    model, params = s.model, s.params
+    st = integrate.initial_state(model, params, s.particles.X0, s.particles.edge_weight)
+    load = jax.jit(integrate.simulate, static_argnums=(0, 3))
+    st, _ = jax.block_until_ready(load(model, params, st, 200))
+    theta = jnp.stack([getattr(params, f) for f in FIELDS])
+
+    def curve(th, state):
+        p = params.replace(**{f: th[i] for i, f in enumerate(FIELDS)})
+        return integrate.simulate(model, p, state, n_steps)[1].top_force_n_m / model.width_m
+
+    row: dict = {"dx_mm": dx_mm, "n_particles": int(s.particles.n), "n_steps": n_steps}
+    for name, fn in (("forward", jax.jit(curve)), ("jacfwd", jax.jit(jax.jacfwd(curve)))):
+        jax.block_until_ready(fn(theta, st))  # compile
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(theta, st))
+            times.append(time.perf_counter() - t0)
+        best = min(times)
+        row[f"{name}_ms_per_step"] = round(1e3 * best / n_steps, 3)
+    row["ratio"] = round(row["jacfwd_ms_per_step"] / row["forward_ms_per_step"], 2)
+    return row
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true", help="one small scene, one short run")
     p.add_argument("--json", action="store_true", help="print one JSON list of rows")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float32")
+    p.add_argument("--default", action="store_true",
+                   help="the jacfwd / forward ratio of the default case (dx 1 mm: 4,972 particles)")
+    p.add_argument("--dx-mm", type=float, default=1.0, help="spacing of the --default case")
     args = p.parse_args(argv)
+    if args.default:
+        import jax
+
+        row = default_ratio(args.dx_mm)
+        if args.json:
+            print(json.dumps([row]))
+        else:
+            print(f"device: {jax.devices()[0].platform}, float32, P = {len(FIELDS)}")
+            print("  ".join(f"{k} {v}" for k, v in row.items()))
+        return 0
     if args.dtype == "float64":
         os.environ.setdefault("JAX_ENABLE_X64", "1")
     import jax

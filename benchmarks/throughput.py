@@ -11,6 +11,9 @@ dx 2 / 1 / 0.5 mm.
 
     python benchmarks/throughput.py --pieces [--quick]   # the cost of each physics piece
 
+    python benchmarks/throughput.py --dx-mm 1,0.5,0.25,0.125 --steps 200   # chosen sizes
+
+(dx 1 / 0.5 / 0.25 / 0.125 mm: ~5k / 20k / 80k / 320k particles; the accelerator check). `--pieces`
 runs the 45 deg case with the pieces added one at a time: "elastic45" (all failure physics,
 friction, artificial stress and XSPH off), then +DP, +GK, +friction, +AS, +XSPH (= the full
 default model), and adds `cost_vs_elastic` to each row.
@@ -88,6 +91,8 @@ def main(argv=None) -> int:
         help="dtypes to run (default float32)",
     )
     ap.add_argument("--models", default="elastic,mixed")
+    ap.add_argument("--dx-mm", default=None, help="comma list of spacings (mm), e.g. 1,0.5")
+    ap.add_argument("--steps", type=int, default=200, help="steps per size with --dx-mm")
     ap.add_argument(
         "--pieces",
         action="store_true",
@@ -99,6 +104,9 @@ def main(argv=None) -> int:
     if "float64" in dtypes:
         jax.config.update("jax_enable_x64", True)
     sizes = [(2.0, 400), (1.0, 200)] if args.quick else [(2.0, 1000), (1.0, 500), (0.5, 200)]
+    if args.dx_mm:
+        steps = 20 * max(1, args.steps // 20)
+        sizes = [(float(d), steps) for d in args.dx_mm.split(",")]
     models = args.models.split(",")
     if args.pieces:
         models, sizes = list(PIECES), [(1.0, 200 if args.quick else 1000)]
