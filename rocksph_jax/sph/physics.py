@@ -11,6 +11,10 @@
   table has one row per particle of a band near the platens (M rows, `Ghosts.rows`); its sums
   are gathered back to the N particles (`Ghosts.to_particles`, zero outside the band).
 
+The step (`integrate.step`) runs these rates through `fused.kinematics` and `fused.momentum`:
+the same pair terms with all the sums of a table in one pass (`pairsum.pair_sums`); the
+functions here are the reference they are tested against (tests/test_fused_passes.py).
+
 Shapes: N particles, K neighbour slots. Units SI. Stress (N, 4) = (xx, yy, xy, zz), tension +.
 """
 
