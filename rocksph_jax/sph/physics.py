@@ -11,6 +11,10 @@
   table has one row per particle of a band near the platens (M rows, `Ghosts.rows`); its sums
   are gathered back to the N particles (`Ghosts.to_particles`, zero outside the band).
 
+The step (`integrate.step`) runs these rates through `fused.kinematics` and `fused.momentum`:
+the same pair terms with all the sums of a table in one pass (`pairsum.pair_sums`); the
+functions here are the reference they are tested against (tests/test_fused_passes.py).
+
 Shapes: N particles, K neighbour slots. Units SI. Stress (N, 4) = (xx, yy, xy, zz), tension +.
 """
 
@@ -31,6 +35,7 @@ __all__ = [
     "Pairs",
     "pair_geometry",
     "velocity_gradient",
+    "corrected_gradient",
     "density_rate",
     "acceleration",
     "xsph_correction",
@@ -136,6 +141,13 @@ def velocity_gradient(
                                   vi[:, 0], vi[:, 1])
         grad = [a + g.to_particles(b) for a, b in zip(grad, grad_g, strict=True)]
         B = [a + g.to_particles(b) for a, b in zip(B, B_g, strict=True)]
+    return corrected_gradient(grad, B, corrected)
+
+
+def corrected_gradient(grad: list[jax.Array], B: list[jax.Array], corrected: bool) -> jax.Array:
+    """grad_v (N, 2, 2) from the plain pair sums grad = (xx, xy, yx, yy) (N,) each, 1/s, and
+    B (the same order, dimensionless): grad @ B^-1 with `corrected`, else grad itself; where
+    |det B| <= 0.05 (isolated or nearly collinear neighbourhoods) plain SPH."""
     gxx, gxy, gyx, gyy = grad
     if not corrected:
         return jnp.stack([jnp.stack([gxx, gxy], -1), jnp.stack([gyx, gyy], -1)], -2)
