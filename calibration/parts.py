@@ -91,7 +91,7 @@ def build_part(case_path: str | Path, curve_path: str | Path, sets: Sequence[str
         params = transforms.apply(params, [tensile.FIELD], np.asarray([strength * 1e6]),
                                   setup.model)
     state = integrate.initial_state(setup.model, params, setup.particles.X0,
-                                    setup.particles.edge_weight)
+                                    setup.particles.edge_weight, seed=setup.seed)
     rec = curves.record_strains(setup.model, setup.params, setup.n_steps)
     lo, hi = curves.common_range(e_meas[e_meas <= e_end * (1 + 1e-9)], rec)
     stations = curves.make_stations(curves.station_grid(lo, hi, n_stations), rec)

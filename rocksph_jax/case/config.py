@@ -332,6 +332,11 @@ class Setup:
     case: dict[str, Any]
 
     @property
+    def seed(self) -> int:
+        """Seed of the particles' flaw draws (material.seed); `initial_state(..., seed=)`."""
+        return int(self.case["material"]["seed"])
+
+    @property
     def chunk_steps(self) -> int:
         """Steps per host chunk of the driver (numerics.chunk_steps)."""
         return int(self.case["numerics"]["chunk_steps"])

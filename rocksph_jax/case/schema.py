@@ -178,6 +178,16 @@ DEFAULTS: dict[str, dict[str, Key]] = {
         ),
         "weibull_m": Key(9.0, "1", "Not in the paper: Weibull modulus, typical of rock (6-12).",
                          lo=0.0, lo_open=True, hi=100.0, param="weibull_m"),
+        "heterogeneity": Key(
+            "none",
+            "",
+            "'none': the paper's continuum Grady-Kipp (eq. 24); 'weibull': one flaw per "
+            "particle, activation strain (E / (k V))^(1/m), E drawn for the seed "
+            "(docs/heterogeneity.md).",
+            choices=("none", "weibull"), model="heterogeneity",
+        ),
+        "seed": Key(0, "", "Seed of the per-particle flaw draws (heterogeneity 'weibull').",
+                    lo=0, hi=1e9),
     },
     "loading": {
         "platen_speed_m_s": Key(0.2, "m/s", "Section 5.1.1: top platen at 0.2 m/s.", **_POS,

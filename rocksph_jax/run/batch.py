@@ -42,6 +42,7 @@ from rocksph_jax.case.config import Setup
 from rocksph_jax.run import chunks, records
 from rocksph_jax.run.diagnostics import platen_friction_check
 from rocksph_jax.sph.integrate import initial_state
+from rocksph_jax.sph.materials.flaws import flaw_log_draws
 from rocksph_jax.sph.state import Model, Params, State
 
 __all__ = [
@@ -221,7 +222,8 @@ def run_batch(
 
 def _run_one(m: _Member, on_progress) -> MemberResult:
     s = m.setup
-    state = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
+    state = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight,
+                          seed=s.seed)
     last = {"model": s.model, "state": state, "start": 0}
     t0 = time.perf_counter()
 
@@ -266,7 +268,11 @@ def _run_vmap(members: list[_Member], on_progress) -> list[MemberResult]:
     plist = [m.setup.params for m in members] + [members[-1].setup.params] * (b_pad - b)
     params = _shard(stack_params(plist), n_dev)
     one = initial_state(model, s0.params, s0.particles.X0, s0.particles.edge_weight)
-    state = _shard(jax.tree_util.tree_map(lambda a: jnp.stack([a] * b_pad), one), n_dev)
+    state = jax.tree_util.tree_map(lambda a: jnp.stack([a] * b_pad), one)
+    seeds = [m.setup.seed for m in members] + [members[-1].setup.seed] * (b_pad - b)
+    draws = np.stack([flaw_log_draws(one.n, sd) for sd in seeds])  # each member its own seed
+    state = _shard(state.replace(flaw_log_draw=jnp.asarray(draws, one.flaw_log_draw.dtype)),
+                   n_dev)
     alive = np.ones(b_pad, bool)
     alive[b:] = False  # padding members are never reported
     t0 = time.perf_counter()

@@ -176,7 +176,8 @@ def run_case(
     out_dir.mkdir(parents=True, exist_ok=True)
     records.write_case(out_dir, setup.case)
     state = initial_state(
-        setup.model, setup.params, setup.particles.X0, setup.particles.edge_weight
+        setup.model, setup.params, setup.particles.X0, setup.particles.edge_weight,
+        seed=setup.seed,
     )
     return _execute(setup, state, out_dir, None, [], setup.n_steps, progress, snapshots,
                     save_every_s, figures)
@@ -225,7 +226,8 @@ def resume_run(
                          "allowed: a run file of an unfinished run")
     model = records.model_from_restart(setup.model, restart)
     setup = dataclasses.replace(setup, model=model)
-    template = initial_state(model, setup.params, setup.particles.X0, setup.particles.edge_weight)
+    template = initial_state(model, setup.params, setup.particles.X0, setup.particles.edge_weight,
+                             seed=setup.seed)
     try:
         state = records.state_from_arrays(template, restart)
     except ValueError as err:

@@ -106,6 +106,9 @@ def state_from_arrays(template: State, arrays: Mapping[str, np.ndarray]) -> Stat
     new = []
     for path, leaf in leaves:
         name = _leaf_name(path)
+        if name not in arrays and name == "flaw_log_draw":  # run files before the flaw draws
+            new.append(leaf)  # the template's draws: those of the case's seed
+            continue
         if name not in arrays:
             raise ValueError(f"restart data lacks '{name}'")
         a = arrays[name]

@@ -33,6 +33,7 @@ import numpy as np
 
 from rocksph_jax.sph import contact, neighbours, physics
 from rocksph_jax.sph.loading import platen_displacement, platen_velocity
+from rocksph_jax.sph.materials import flaws
 from rocksph_jax.sph.materials.mixed import constitutive_update
 from rocksph_jax.sph.state import FAIL_NONE, FAIL_SHEAR, FAIL_TENSILE, Model, Params, State
 
@@ -146,7 +147,8 @@ def step(model: Model, params: Params, state: State):
     )
     rho = state.rho + dt * physics.density_rate(pairs, v_half, state.mass_kg_m, ghosts)
     sigma, sigma_eff, eps_p, dcbrt, fail = constitutive_update(
-        model, params, state.sigma, state.eps_p, state.damage_cbrt, state.fail_mode, grad_v, dt
+        model, params, state.sigma, state.eps_p, state.damage_cbrt, state.fail_mode, grad_v, dt,
+        state.flaw_log_draw,
     )
     state = state.replace(rho=rho, sigma=sigma, eps_p=eps_p, damage_cbrt=dcbrt, fail_mode=fail)
     xsph_dv = state.xsph_dv
@@ -218,8 +220,13 @@ def simulate(model: Model, params: Params, state: State, n_steps: int, *, checkp
     return jax.lax.scan(one_record, state, None, length=n_steps // model.record_every)
 
 
-def initial_state(model: Model, params: Params, X0, edge_weight, v0=None, sigma0=None) -> State:
-    """State at rest (or with velocities v0 (N, 2), stresses sigma0 (N, 4)) on the lattice X0."""
+def initial_state(model: Model, params: Params, X0, edge_weight, v0=None, sigma0=None, *,
+                  seed: int = 0) -> State:
+    """State at rest (or with velocities v0 (N, 2), stresses sigma0 (N, 4)) on the lattice X0.
+
+    `seed` (integer >= 0, the case's material.seed) fixes the particles' flaw draws
+    (`flaws.flaw_log_draws`, used by heterogeneity "weibull"; drawn for every model, so a state
+    has the same layout whatever the model)."""
     dt = model.jnp_dtype
     X0 = jnp.asarray(np.asarray(X0), dt)
     n = X0.shape[0]
@@ -239,6 +246,7 @@ def initial_state(model: Model, params: Params, X0, edge_weight, v0=None, sigma0
         eps_p=jnp.zeros((n,), dt),
         damage_cbrt=jnp.zeros((n,), dt),
         fail_mode=jnp.full((n,), FAIL_NONE, jnp.int32),
+        flaw_log_draw=jnp.asarray(flaws.flaw_log_draws(n, seed), dt),
         mass_kg_m=mass,
         edge_weight=jnp.asarray(np.asarray(edge_weight), dt),
         nbrs=rebuild_neighbours(model, X0, u),

@@ -67,6 +67,7 @@ class Model:
     ghost_band: bool = True
     ghost_capacity: int | None = None
     tension: Literal["paper", "cap"] = "paper"
+    heterogeneity: Literal["none", "weibull"] = "none"
     artificial_stress_where: Literal["tension", "all"] = "tension"
     sharpness: float | None = None
     dtype: Literal["float32", "float64"] = "float32"
@@ -101,6 +102,12 @@ class Model:
             self.ghost_capacity,
         )
         _check(self.tension in ("paper", "cap"), "model.tension", "'paper' or 'cap'", self.tension)
+        _check(
+            self.heterogeneity in ("none", "weibull"),
+            "material.heterogeneity",
+            "'none' or 'weibull'",
+            self.heterogeneity,
+        )
         _check(
             self.artificial_stress_where in ("tension", "all"),
             "model.artificial_stress_where",
@@ -264,7 +271,9 @@ class State:
     Positions are `X0 + u` (reference + displacement) so float32 keeps the digits of a step's
     motion. `mass_kg_m` is per unit thickness (2D). `edge_weight` is (N, 2): membership weights
     of the left and right lateral edges used for the lateral strain. Failure bookkeeping:
-    `fail_mode` 0 intact, 1 tensile first, 2 shear first.
+    `fail_mode` 0 intact, 1 tensile first, 2 shear first. `flaw_log_draw` (N,) is ln E of each
+    particle's unit-exponential flaw draw (fixed for the run's seed; used only by
+    `Model.heterogeneity = "weibull"`, sph/materials/flaws.py).
     """
 
     X0: jax.Array  # (N, 2) reference positions, m
@@ -277,6 +286,7 @@ class State:
     eps_p: jax.Array  # (N,) accumulated plastic strain
     damage_cbrt: jax.Array  # (N,) D^(1/3)
     fail_mode: jax.Array  # (N,) int32
+    flaw_log_draw: jax.Array  # (N,) ln of the particle's unit-exponential flaw draw
     mass_kg_m: jax.Array  # (N,) kg per m thickness
     edge_weight: jax.Array  # (N, 2) left/right edge weights
     nbrs: NeighbourList

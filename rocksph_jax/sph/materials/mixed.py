@@ -26,6 +26,7 @@ import jax.numpy as jnp
 
 from rocksph_jax.sph import smooth
 from rocksph_jax.sph.gather import materialise
+from rocksph_jax.sph.materials import flaws
 from rocksph_jax.sph.materials.drucker_prager import return_factors, switch_scale_pa, xi
 from rocksph_jax.sph.materials.elastic import compose, deviator, invariants, jaumann_rate, safe_sqrt
 from rocksph_jax.sph.materials.grady_kipp import damage_cbrt_rate, local_tensile_strain
@@ -110,6 +111,7 @@ def constitutive_update(
     fail_mode: jax.Array,
     grad_v: jax.Array,
     dt: jax.Array | float,
+    flaw_log_draw: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
     """One constitutive step: (sigma_new, sigma_eff, eps_p_new, damage_cbrt_new, fail_mode_new).
 
@@ -117,13 +119,22 @@ def constitutive_update(
     grad_v (N, 2, 2) 1/s; dt scalar s. sigma_eff (N, 4) is the weakened stress for the momentum
     equation (= sigma_new without damage). Physics off in `model` is not traced. fail_mode: 1
     when D >= 0.5 first, 2 when eps_p >= 0.5 eps_t first (1 wins a tie); never overwritten.
+    With `model.heterogeneity = "weibull"` the damage rate is that of each particle's flaw
+    (`flaws.damage_cbrt_rate`, its draws `flaw_log_draw` (N,)) instead of eq. 24.
     """
     trial = materialise(
         sigma + dt * jaumann_rate(sigma, grad_v, params.bulk_modulus_pa, params.shear_modulus_pa)
     )
     damage = None
     if model.damage:
-        rate = damage_cbrt_rate(local_tensile_strain(sigma, params), params, model.sharpness)
+        eps_local = local_tensile_strain(sigma, params)
+        if model.heterogeneity == "weibull":
+            if flaw_log_draw is None:
+                raise ValueError("material.heterogeneity = 'weibull' needs the flaw draws: "
+                                 "allowed with State.flaw_log_draw (initial_state(seed=...))")
+            rate = flaws.damage_cbrt_rate(eps_local, flaw_log_draw, params, model)
+        else:
+            rate = damage_cbrt_rate(eps_local, params, model.sharpness)
         damage_cbrt = jnp.minimum(damage_cbrt + dt * rate, 1.0)
         damage = materialise(damage_cbrt**3)
     if model.plasticity:
