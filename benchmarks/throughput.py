@@ -13,7 +13,9 @@ dx 2 / 1 / 0.5 mm.
 
 runs the 45 deg case with the pieces added one at a time: "elastic45" (all failure physics,
 friction, artificial stress and XSPH off), then +DP, +GK, +friction, +AS, +XSPH (= the full
-default model), and adds `cost_vs_elastic` to each row.
+default model), then "weibull" (the full model with the per-particle Weibull flaws,
+material.heterogeneity = "weibull", in place of the continuum GK), and adds `cost_vs_elastic`
+to each row.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ PIECES = {
     "+friction": _OFF[3:],
     "+AS": _OFF[4:],
     "+XSPH": [],
+    "weibull": ['material.heterogeneity="weibull"'],  # the full model, GK -> per-particle flaws
 }
 
 
@@ -53,7 +56,7 @@ def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int) -> dict:
         *{**MODELS, **PIECES}[model_name],
     ]
     s = build(load_case(None, sets))
-    st = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
+    st = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight, seed=s.seed)
     # advance into the loaded regime so the timing sees a stressed, cracking specimen
     sim = jax.jit(simulate, static_argnums=(0, 3))
     t0 = time.perf_counter()

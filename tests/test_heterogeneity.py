@@ -9,6 +9,7 @@ The runs use the small 20 x 40 mm specimen at dx 2 mm (198 particles) with an 8 
 
 from __future__ import annotations
 
+import csv
 import math
 
 import jax
@@ -16,12 +17,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from rocksph_jax import studies
 from rocksph_jax.case import config
-from rocksph_jax.run import pipeline
+from rocksph_jax.run import batch, pipeline
 from rocksph_jax.sph import integrate
 from rocksph_jax.sph.materials import flaws
 from rocksph_jax.sph.materials.grady_kipp import crack_speed
 from rocksph_jax.sph.materials.mixed import constitutive_update
+from rocksph_jax.studies import ensemble
 
 SMALL = ("specimen.width_mm=20", "specimen.height_mm=40", "specimen.dx_mm=2",
          "flaws.0.length_mm=8", "flaws.0.centre_mm=[10.0,20.0]", "loading.platen_speed_m_s=1.0",
@@ -127,29 +130,93 @@ def test_two_seeds_give_different_peaks(seeded_runs):
 # ---- gradients --------------------------------------------------------------------------------
 
 def test_jacfwd_matches_central_differences_on_a_heterogeneous_run():
-    """d(top force curve) / d(log10 k, m), float64, smooth switches (sharpness 30)."""
-    s = small('numerics.dtype="float64"', "model.sharpness=30", "loading.final_strain=0.006")
+    """d(top platen stress curve) / d(log10 k, m), float64, smooth switches (sharpness 30), up
+    to the peak. Measured (seed 0): central differences converge to jacfwd as the step shrinks,
+    max error 0.21 / 1.1e-3 / 5e-5 MPa per unit log10 k at relative steps 1e-4 / 1e-5 / 1e-6
+    (derivative ~1.3 MPa); after the peak the cracking cascade is chaotic and differences at any
+    step do not converge (as for the continuum form, docs/calibration.md)."""
+    s = small('numerics.dtype="float64"', "model.sharpness=30", "loading.final_strain=0.0045")
     st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight,
                                  seed=s.seed)
-    area_m = s.model.width_m  # force per thickness / width = stress
 
     def curve(theta):
         p = s.params.replace(weibull_log10_k=theta[0], weibull_m=theta[1])
         _, rec = integrate.simulate(s.model, p, st, s.n_steps)
-        return rec.top_force_n_m / area_m
+        return rec.top_force_n_m / s.model.width_m  # force per thickness / width: stress, Pa
 
     theta = jnp.asarray([33.0, 9.0])
     f = jax.jit(curve)
     y = np.asarray(f(theta))
     J = np.asarray(jax.jit(jax.jacfwd(curve))(theta))
     assert np.all(np.isfinite(J))
-    peak = float(np.max(y))
-    assert peak > 5e6
+    k = int(np.argmax(y))
+    peak = float(y[k])
+    assert peak > 5e6 and 3 < k < len(y) - 1, "the run must pass its peak"
+    pre = slice(0, k + 1)
     for j, h in enumerate((1e-5 * 33.0, 1e-5 * 9.0)):
         e = np.zeros(2)
         e[j] = h
         fd = (np.asarray(f(theta + e)) - np.asarray(f(theta - e))) / (2 * h)
-        # both derivatives are O(peak) per unit parameter: a curve that depends on k and m
-        assert np.max(np.abs(J[:, j])) > 0.05 * peak
-        err = np.max(np.abs(fd - J[:, j]))
-        assert err < 0.01 * peak, f"param {j}: max |FD - jacfwd| = {err / 1e6:.3g} MPa/unit"
+        # the pre-peak curve depends on k and m: the derivative is a few % of the peak per unit
+        assert np.max(np.abs(J[pre, j])) > 0.02 * peak
+        err = np.max(np.abs(fd[pre] - J[pre, j]))
+        assert err < 1e-3 * peak, f"param {j}: max |FD - jacfwd| = {err / 1e6:.3g} MPa/unit"
+
+
+# ---- seed ensembles ---------------------------------------------------------------------------
+
+def test_seeds_shortcut_makes_a_seed_study_of_a_case_file(tmp_path):
+    case = tmp_path / "rock.toml"
+    case.write_text(config.case_to_toml(config.load_case(None, list(SMALL))))
+    s = studies.load_study(case, seeds=3)
+    assert s.name == "rock_seeds" and s.keys == ["material.seed"]
+    assert [p.case["material"]["seed"] for p in s.points] == [0, 1, 2]
+    assert len(studies.plan(s)) == 1  # one compile group: the seed is not in the Model
+    with pytest.raises(ValueError, match="heterogeneity = 'none'"):
+        studies.load_study(case, ['material.heterogeneity="none"'], seeds=2)
+    with pytest.raises(ValueError, match="--seeds"):
+        studies.load_study(case, seeds=1)
+
+
+def test_ensemble_statistics_and_mean_curve():
+    e = np.linspace(0.0, 0.01, 11)
+    curves = [{"axial_strain": e, "axial_stress_MPa": a * e / 0.01} for a in (10.0, 12.0, 14.0)]
+    grid, mean, std = ensemble.mean_curve(curves, np.asarray([0.0, 0.005, 0.01]))
+    np.testing.assert_allclose(mean, [0.0, 6.0, 12.0], atol=1e-12)
+    np.testing.assert_allclose(std, [0.0, 1.0, 2.0], atol=1e-12)  # ddof 1
+
+
+def test_seed_study_writes_the_ensemble(seeded_runs, tmp_path):
+    """Seeds 0 and 1 as a study: each point is the single run of its seed, and the ensemble
+    files hold their statistics."""
+    raw = {"study": {"name": "ens", "set": list(SMALL), "batch": "loop", "snapshots": 0},
+           "sweep": {"material.seed": [0, 1]}}
+    res = studies.run_study(studies.study_from_dict(raw), tmp_path, progress=False)
+    peaks = [r["peak_stress_MPa"] for r in res.rows]
+    assert peaks[0] == pytest.approx(_peak_mpa(seeded_runs["a"]), abs=0.01)  # CSV digits
+    assert peaks[1] == pytest.approx(_peak_mpa(seeded_runs["c"]), abs=0.01)
+    names = {p.name for p in res.files}
+    assert {"ensemble.csv", "ensemble.md", "ensemble_curves.csv", "ensemble.png"} <= names
+    row = next(r for r in csv.DictReader(ln for ln in (tmp_path / "ensemble.csv").open()
+                                         if not ln.startswith("#")))
+    assert int(row["n_seeds"]) == 2
+    assert float(row["peak_stress_MPa_mean"]) == pytest.approx(np.mean(peaks), abs=1e-9)
+    assert float(row["peak_stress_MPa_std"]) == pytest.approx(np.std(peaks, ddof=1), abs=1e-9)
+
+
+def test_vmapped_batch_gives_each_member_its_own_seed():
+    """A vmapped batch of seeds 3 and 5 (elastic-damage model: a cheaper compile): each
+    member carries the draws of its seed and cracks differently."""
+    sets = ["model.plasticity=false", "model.friction=false", "model.xsph=false",
+            "model.artificial_stress=false", "loading.final_strain=0.004",
+            "material.weibull_log10_k=35", "numerics.chunk_steps=200"]
+    setups = [config.build(config.load_case(None, [*SMALL, *sets, f"material.seed={sd}"]))
+              for sd in (3, 5)]
+    res = batch.run_batch(setups, mode="vmap", snapshots=0)
+    for r, sd in zip(res, (3, 5), strict=True):
+        assert r.mode == "vmap" and r.error is None
+        np.testing.assert_array_equal(np.asarray(r.state.flaw_log_draw),
+                                      flaws.flaw_log_draws(r.state.n, sd).astype(np.float32))
+    d0, d1 = (np.asarray(r.state.damage) for r in res)
+    assert d0.max() > 0.5 and d1.max() > 0.5, "both members must crack"
+    assert not np.array_equal(d0 > 0.5, d1 > 0.5)

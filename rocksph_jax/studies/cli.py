@@ -32,7 +32,7 @@ def _parse_points(text: str | None, n: int) -> list[int] | None:
 
 
 def _cmd_study(args) -> int:
-    study = load_study(args.study, args.set or [])
+    study = load_study(args.study, args.set or [], seeds=args.seeds)
     out = Path(args.out or f"runs/studies/{study.name}")
     only = _parse_points(args.points, len(study.points))
     if args.group is not None:
@@ -87,6 +87,9 @@ def add_parser(sub) -> None:
                    help="override a key of the base case (repeatable), e.g. specimen.dx_mm=1")
     p.add_argument("--batch", choices=("auto", "vmap", "loop"),
                    help="how points sharing a layout run (default: the study's, else auto)")
+    p.add_argument("--seeds", type=int, metavar="N",
+                   help="seed ensemble: add the sweep material.seed = 0..N-1 (N >= 2; the file "
+                        "may be a case file; needs material.heterogeneity = 'weibull')")
     p.add_argument("--points", help="run only these point indices, e.g. 0,2,4-6")
     p.add_argument("--group", type=int,
                    help="run only compile group N (see --list; one SLURM array task per group)")

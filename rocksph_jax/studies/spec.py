@@ -58,7 +58,10 @@ from typing import Any
 from rocksph_jax.case import config
 from rocksph_jax.run import batch
 
-__all__ = ["Point", "Study", "load_study", "study_from_dict", "study_to_toml", "SUMMARY_COLUMNS"]
+__all__ = ["Point", "Study", "load_study", "study_from_dict", "study_to_toml", "SUMMARY_COLUMNS",
+           "SEED_KEY", "with_seeds", "check_seed_sweep"]
+
+SEED_KEY = "material.seed"  # a sweep over it is a seed ensemble (studies/ensemble.py)
 
 _STUDY_KEYS = {
     "name": str, "description": str, "base": str, "set": list, "mode": str, "batch": str,
@@ -215,7 +218,35 @@ def study_from_dict(raw: Mapping[str, Any], *, base_dir: str | Path = ".", name:
         figures=opts.get("figures", False), trend=trend,
     )
     study.points = _make_points(study, base_sets)
+    check_seed_sweep(study)
     return study
+
+
+def with_seeds(raw: Mapping[str, Any], n_seeds: int, case_path: str) -> dict[str, Any]:
+    """The study contents with `material.seed = [0 .. n_seeds-1]` in the sweep (the last key:
+    in grid mode every combination of the other keys runs every seed). A file without [study]
+    and [sweep] is a case file: the result is a seed study with it as the base."""
+    if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 2:
+        raise ValueError(f"--seeds {n_seeds!r} is out of range: allowed an integer >= 2")
+    raw = dict(raw)
+    if "study" not in raw and "sweep" not in raw:  # a case file
+        raw = {"study": {"base": str(Path(case_path).resolve()), "trend": SEED_KEY}}
+    sweep = {k: v for k, v in dict(raw.get("sweep", {})).items() if k != SEED_KEY}
+    sweep[SEED_KEY] = list(range(n_seeds))
+    raw["sweep"] = sweep
+    return raw
+
+
+def check_seed_sweep(study: Study) -> None:
+    """A seed sweep needs heterogeneous rock: the seed moves nothing else."""
+    if SEED_KEY not in study.sweep:
+        return
+    for p in study.points:
+        if p.case["material"]["heterogeneity"] != "weibull":
+            raise ValueError(
+                f"study {study.name!r}, point {p.index}: sweep over material.seed with "
+                "material.heterogeneity = 'none' (every seed gives the same run): allowed with "
+                "heterogeneity 'weibull' (--set material.heterogeneity=\"weibull\")")
 
 
 def _combinations(study: Study) -> list[dict[str, Any]]:
@@ -255,8 +286,9 @@ def _make_points(study: Study, base_sets: Sequence[str]) -> list[Point]:
     return points
 
 
-def load_study(path: str | Path, sets: Sequence[str] = ()) -> Study:
-    """Read and validate a study file; `sets` are extra base-case overrides."""
+def load_study(path: str | Path, sets: Sequence[str] = (), seeds: int | None = None) -> Study:
+    """Read and validate a study file; `sets` are extra base-case overrides; `seeds` = N adds
+    the sweep material.seed = [0 .. N-1] (`with_seeds`; a case file becomes a seed study)."""
     path = Path(path)
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -264,7 +296,12 @@ def load_study(path: str | Path, sets: Sequence[str] = ()) -> Study:
         raise ValueError(f"study file {str(path)!r} is not valid TOML: {err}") from None
     except OSError as err:
         raise ValueError(f"study file {str(path)!r} cannot be read: {err.strerror}") from None
-    return study_from_dict(raw, base_dir=path.parent, name=path.stem, sets=sets)
+    name = path.stem
+    if seeds is not None:
+        if "study" not in raw and "sweep" not in raw:
+            name = f"{path.stem}_seeds"
+        raw = with_seeds(raw, seeds, str(path))
+    return study_from_dict(raw, base_dir=path.parent, name=name, sets=sets)
 
 
 def study_to_toml(study: Study) -> str:

@@ -16,6 +16,7 @@ import numpy as np
 from rocksph_jax import io
 from rocksph_jax.case import config
 from rocksph_jax.report.metrics import curve_summary, lab_summary
+from rocksph_jax.studies.ensemble import write_ensemble
 from rocksph_jax.studies.figures import _num, plot_curves, plot_damage_maps, plot_trend
 from rocksph_jax.studies.spec import SUMMARY_COLUMNS, Point, Study, _toml_inline
 
@@ -147,6 +148,7 @@ def collect(study: Study, out_dir: str | Path) -> StudyResult:
     if curves:
         files.append(plot_curves(study, res.rows, curves, out / "curves.png"))
         files.append(plot_trend(study, res.rows, out / "trend.png"))
+    files += write_ensemble(study, res.rows, curves, out)  # a seed sweep: mean curve, stats
     maps = plot_damage_maps(study, res.rows, out, out / "damage_maps.png")
     if maps is not None:
         files.append(maps)
