@@ -55,12 +55,13 @@ def _row(dx_mm, kind, log10_k, results, wall_s) -> dict:
     }
 
 
-def measure(dx_mm: float, n_seeds: int, log10_k: float, small: bool) -> list[dict]:
+def measure(dx_mm: float, n_seeds: int, log10_k: float, small: bool, default_k: bool = True
+            ) -> list[dict]:
     from rocksph_jax import build, load_case
     from rocksph_jax.run import batch
 
     rows = []
-    for k in sorted({29.0, log10_k}):
+    for k in sorted({29.0, log10_k} if default_k else {log10_k}):
         t0 = time.perf_counter()
         s = build(load_case(None, _sets(dx_mm, small, [f"material.weibull_log10_k={k}"])))
         res = batch.run_batch([s], snapshots=0)
@@ -82,6 +83,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=8, help="ensemble size (>= 2)")
     ap.add_argument("--log10-k", type=float, default=33.0, help="Weibull log10 k (m^-3)")
     ap.add_argument("--small", action="store_true", help="20 x 40 mm specimen, 8 mm flaw")
+    ap.add_argument("--no-default-k", action="store_true",
+                    help="skip the homogeneous run at the default log10 k = 29")
     args = ap.parse_args(argv)
     dxs = [2.0] if args.quick else [float(x) for x in args.dx.split(",")]
     n = 3 if args.quick else args.seeds
@@ -90,9 +93,10 @@ def main(argv=None) -> int:
         return 2
     rows = []
     for dx in dxs:
-        rows += measure(dx, n, args.log10_k, args.small)
+        new = measure(dx, n, args.log10_k, args.small, not args.no_default_k)
+        rows += new
         if not args.json:
-            for r in rows[-3 if args.log10_k != 29.0 else -2:]:
+            for r in new:
                 print(f"dx {r['dx_mm']:4g} mm  {r['kind']:8s} log10k {r['log10_k']:4g}  "
                       f"n {r['n']:2d}  peak {r['peak_mean_MPa']:6.2f} +- "
                       f"{r['peak_std_MPa']:5.2f} MPa "

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rocksph_jax import studies
+from rocksph_jax import cli, studies
 from rocksph_jax.case import config
 from rocksph_jax.run import batch, pipeline
 from rocksph_jax.sph import integrate
@@ -165,7 +165,7 @@ def test_jacfwd_matches_central_differences_on_a_heterogeneous_run():
 
 # ---- seed ensembles ---------------------------------------------------------------------------
 
-def test_seeds_shortcut_makes_a_seed_study_of_a_case_file(tmp_path):
+def test_seeds_shortcut_makes_a_seed_study_of_a_case_file(tmp_path, capsys):
     case = tmp_path / "rock.toml"
     case.write_text(config.case_to_toml(config.load_case(None, list(SMALL))))
     s = studies.load_study(case, seeds=3)
@@ -176,6 +176,9 @@ def test_seeds_shortcut_makes_a_seed_study_of_a_case_file(tmp_path):
         studies.load_study(case, ['material.heterogeneity="none"'], seeds=2)
     with pytest.raises(ValueError, match="--seeds"):
         studies.load_study(case, seeds=1)
+    assert cli.main(["study", str(case), "--seeds", "2", "--list"]) == 0
+    listed = capsys.readouterr().out
+    assert "2 point(s), 1 compile group(s)" in listed and "material.seed=1" in listed
 
 
 def test_ensemble_statistics_and_mean_curve():
