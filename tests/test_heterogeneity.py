@@ -129,6 +129,7 @@ def test_two_seeds_give_different_peaks(seeded_runs):
 
 # ---- gradients --------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_jacfwd_matches_central_differences_on_a_heterogeneous_run():
     """d(top platen stress curve) / d(log10 k, m), float64, smooth switches (sharpness 30), up
     to the peak. Measured (seed 0): central differences converge to jacfwd as the step shrinks,
