@@ -92,7 +92,7 @@ def test_material_point_damage_grows_at_the_crack_speed_over_the_radius():
         for _ in range(n_steps):
             _, _, _, dcbrt, _ = constitutive_update(
                 model.replace(plasticity=False), p, sigma, jnp.zeros(1), dcbrt,
-                jnp.zeros(1, jnp.int32), jnp.zeros((1, 2, 2)), dt, draw)
+                jnp.zeros(1, jnp.int32), jnp.zeros((1, 2, 2)), dt, flaw_log_draw=draw)
         assert float(dcbrt[0]) == pytest.approx(min(d_cbrt, 1.0), rel=1e-6, abs=1e-12)
 
 
