@@ -26,8 +26,8 @@ from rocksph_jax.sph.physics import (
     _columns,
     _ghost_v,
     _pair_force,
-    _stress_terms,
     corrected_gradient,
+    stress_columns,
 )
 from rocksph_jax.sph.state import Model, Params
 
@@ -116,12 +116,8 @@ def momentum(
     given). One multi-output pass per table; `as_weight` (N,) as in `physics.acceleration`."""
     p = pairs
     xsph = xsph_eps is not None
-    s_over, R = _stress_terms(model, params, rho, sigma_eff, as_weight)
-    s_i = [s_over[:, c] for c in range(3)]
-    R_i = R_j = None
-    if R is not None:
-        R_i, R_j = [R[:, c] for c in range(3)], _columns(R, p.idx)
-    vx, vy = _columns(v, p.idx)
+    s_over, R, s_i, R_i, R_j, vx, vy = stress_columns(model, params, p.idx, v, rho, sigma_eff,
+                                                      as_weight)
     acc, dv = _momentum_sums(model, params, mass, p.idx, (p.w, p.gx, p.gy, p.rx, p.ry, p.r),
                              s_i, _columns(s_over, p.idx), R_i, R_j, v, vx, vy, rho, rho, xsph)
     acc_g = None

@@ -278,6 +278,20 @@ def _mass_sum(mass, idx, fx, fy) -> jax.Array:
     return jnp.stack([_sum_k(m_j * fx), _sum_k(m_j * fy)], axis=-1)
 
 
+def stress_columns(model: Model, params: Params, idx: jax.Array, v: jax.Array, rho: jax.Array,
+                   sigma_eff: jax.Array, as_weight: jax.Array | None = None) -> tuple:
+    """What the momentum passes share: (s_over (N, 3) sigma / rho^2, R (N, 3) artificial
+    stress or None, s_i (3 x (N,)), R_i (3 x (N,)) or None, R_j (3 x (N, K)) or None,
+    v_x, v_y (N, K) of the neighbours `idx` (N, K))."""
+    s_over, R = _stress_terms(model, params, rho, sigma_eff, as_weight)
+    s_i = [s_over[:, c] for c in range(3)]
+    R_i = R_j = None
+    if R is not None:
+        R_i, R_j = [R[:, c] for c in range(3)], _columns(R, idx)
+    vx, vy = _columns(v, idx)
+    return s_over, R, s_i, R_i, R_j, vx, vy
+
+
 @jax.named_call
 def acceleration(
     model: Model,
@@ -292,12 +306,8 @@ def acceleration(
     """Internal acceleration (N, 2), m/s^2 (eq. 15), without contact forces; `as_weight` (N,)
     scales each particle's artificial stress (`artificial_stress_weight`; None: 1)."""
     p = pairs
-    s_over, R = _stress_terms(model, params, rho, sigma_eff, as_weight)
-    s_i = [s_over[:, c] for c in range(3)]
-    R_i = R_j = None
-    if R is not None:
-        R_i, R_j = [R[:, c] for c in range(3)], _columns(R, p.idx)
-    vx, vy = _columns(v, p.idx)
+    s_over, R, s_i, R_i, R_j, vx, vy = stress_columns(model, params, p.idx, v, rho, sigma_eff,
+                                                      as_weight)
     fx, fy = _pair_force(
         model, params, s_i, _columns(s_over, p.idx), R_i, R_j, p.w, p.gx, p.gy,
         v[:, 0:1] - vx, v[:, 1:2] - vy, p.rx, p.ry, p.r, rho, take(rho, p.idx),
