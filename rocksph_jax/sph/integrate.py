@@ -200,15 +200,9 @@ def _record(model: Model, params: Params, state: State, sums) -> Record:
     )
 
 
-def simulate(model: Model, params: Params, state: State, n_steps: int, *, checkpoint: bool = False):
-    """Run `n_steps` (a multiple of model.record_every) steps with `lax.scan`.
-
-    Pure and jittable (`jax.jit(simulate, static_argnums=(0, 3), static_argnames="checkpoint")`);
-    differentiable w.r.t. `params`: forward mode (`jax.jacfwd`) needs memory independent of the
-    step count; for reverse mode set `checkpoint=True`, which rematerialises each record's inner
-    scan (`jax.checkpoint`) so only one state per record is stored, not one per step.
-    Returns (final_state, Record with n_steps // record_every rows).
-    """
+def _one_record(model: Model, params: Params, n_steps: int):
+    """The body of every scan over records: `record_every` steps, then one Record row
+    (after checking that `n_steps` is a multiple of model.record_every)."""
     if n_steps % model.record_every:
         raise ValueError(
             f"n_steps = {n_steps} must be a multiple of numerics.record_every = "
@@ -219,14 +213,27 @@ def simulate(model: Model, params: Params, state: State, n_steps: int, *, checkp
         st, reactions = step(model, params, st)
         return st, jnp.stack(reactions)
 
-    def one_record(st, _):
+    def one_record(st):
         st, reactions = jax.lax.scan(one_step, st, None, length=model.record_every)
         return st, _record(model, params, st, jnp.sum(reactions, axis=0))
 
-    if checkpoint:
-        one_record = jax.checkpoint(one_record)
+    return one_record
 
-    return jax.lax.scan(one_record, state, None, length=n_steps // model.record_every)
+
+def simulate(model: Model, params: Params, state: State, n_steps: int, *, checkpoint: bool = False):
+    """Run `n_steps` (a multiple of model.record_every) steps with `lax.scan`.
+
+    Pure and jittable (`jax.jit(simulate, static_argnums=(0, 3), static_argnames="checkpoint")`);
+    differentiable w.r.t. `params`: forward mode (`jax.jacfwd`) needs memory independent of the
+    step count; for reverse mode set `checkpoint=True`, which rematerialises each record's inner
+    scan (`jax.checkpoint`) so only one state per record is stored, not one per step.
+    Returns (final_state, Record with n_steps // record_every rows).
+    """
+    body = _one_record(model, params, n_steps)
+    if checkpoint:
+        body = jax.checkpoint(body)
+    return jax.lax.scan(lambda st, _: body(st), state, None,
+                        length=n_steps // model.record_every)
 
 
 def simulate_upto(model: Model, params: Params, state: State, n_steps: int, n_active):
@@ -239,21 +246,8 @@ def simulate_upto(model: Model, params: Params, state: State, n_steps: int, n_ac
     caller drops. The taken records are those of `simulate` (the same record body).
     Returns (state after n_active steps, Record with n_steps // record_every rows).
     """
-    if n_steps % model.record_every:
-        raise ValueError(
-            f"n_steps = {n_steps} must be a multiple of numerics.record_every = "
-            f"{model.record_every}"
-        )
+    take = _one_record(model, params, n_steps)
     n_records_active = jnp.asarray(n_active) // model.record_every
-
-    def one_step(st, _):
-        st, reactions = step(model, params, st)
-        return st, jnp.stack(reactions)
-
-    def take(st):
-        st, reactions = jax.lax.scan(one_step, st, None, length=model.record_every)
-        return st, _record(model, params, st, jnp.sum(reactions, axis=0))
-
     shape = jax.eval_shape(take, state)[1]
 
     def skip(st):
