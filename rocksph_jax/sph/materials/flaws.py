@@ -44,6 +44,7 @@ __all__ = [
     "activation_strain",
     "damage_cbrt_rate",
     "activated_fraction",
+    "point_strength_pa",
 ]
 
 UNIT_THICKNESS_M = 1.0  # plane strain: a particle is a prism of area dx^2 and this length
@@ -91,3 +92,28 @@ def activated_fraction(eps: float, params: Params, model: Model) -> float:
     """Expected fraction of particles whose flaw is active at strain eps: 1 - exp(-k V eps^m)."""
     k_v = 10.0 ** float(params.weibull_log10_k) * particle_volume_m3(model)
     return float(-np.expm1(-k_v * eps ** float(params.weibull_m)))
+
+
+def point_strength_pa(eps_act: jax.Array, youngs_pa: jax.Array, growth_rate_1_s: jax.Array,
+                      strain_rate_1_s: jax.Array, newton_iters: int = 40) -> jax.Array:
+    """Tensile strength (Pa) of one flaw particle pulled at a constant local strain rate.
+
+    The flaw activates at t_a = eps_act / eps' (eps' = `strain_rate_1_s`, the local tensile
+    strain rate); D^(1/3) = r (t - t_a) after it (r = `growth_rate_1_s` = c_g / R_s, 1/s), and
+    the carried stress is E eps' t (1 - D). With x = r (t - t_a) and a = r t_a, its maximum
+    lies at the root of 4 x^3 + 3 a x^2 = 1 (x in (0, 1)) and is
+
+        sigma_t = E eps_act (1 + x / a) (1 - x^3).
+
+    Slow loading (a >> 1): x ~ (3 a)^(-1/2), sigma_t -> E eps_act with a relative excess of
+    about 2 / (3 sqrt(3) a^(3/2)) = 0.385 a^(-3/2): the strength stops depending on the rate
+    (1 % at a = 11.4, i.e. below eps' ~ r eps_act / 11). Fast loading (a -> 0): the crack
+    needs its growth time 1 / r and sigma_t grows like the rate. Newton from above
+    (x0 = min(1, (3a)^(-1/2))) converges monotonically: the cubic is convex and increasing on
+    x > 0. Array arguments broadcast.
+    """
+    a = growth_rate_1_s * eps_act / strain_rate_1_s
+    x = jnp.minimum(1.0, jax.lax.rsqrt(3.0 * a))
+    for _ in range(newton_iters):
+        x = x - (4.0 * x**3 + 3.0 * a * x**2 - 1.0) / (12.0 * x**2 + 6.0 * a * x)
+    return youngs_pa * eps_act * (1.0 + x / a) * (1.0 - x**3)

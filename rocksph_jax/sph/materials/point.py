@@ -30,10 +30,11 @@ def _initial(params: Params, sigma0: jax.Array | None) -> Carry:
     return sigma, zero, zero, jnp.zeros((1,), jnp.int32)
 
 
-def _step(model: Model, params: Params, carry: Carry, grad_v: jax.Array, dt) -> tuple:
+def _step(model: Model, params: Params, carry: Carry, grad_v: jax.Array, dt,
+          flaw_log_draw: jax.Array | None = None) -> tuple:
     sigma, eps_p, dcbrt, fail = carry
     sigma, eff, eps_p, dcbrt, fail = constitutive_update(
-        model, params, sigma, eps_p, dcbrt, fail, grad_v[None], dt
+        model, params, sigma, eps_p, dcbrt, fail, grad_v[None], dt, flaw_log_draw=flaw_log_draw
     )
     return (sigma, eps_p, dcbrt, fail), eff
 
@@ -57,10 +58,13 @@ def material_point(
     n_steps: int,
     dt_s: float,
     sigma0: jax.Array | None = None,
+    flaw_log_draw: jax.Array | None = None,
 ) -> dict[str, jax.Array]:
     """Drive one material point at a constant velocity gradient (2, 2) (1/s) for n_steps of dt_s.
 
-    Starts from sigma0 (4,) Pa (default 0), eps_p = D = 0. Returns per step (n = n_steps):
+    Starts from sigma0 (4,) Pa (default 0), eps_p = D = 0. flaw_log_draw (1,): the point's
+    flaw draw ln E (`State.flaw_log_draw`), needed with `model.heterogeneity = "weibull"`.
+    Returns per step (n = n_steps):
     time (n,) s at the end of each step; sigma (n, 4) weakened stress Pa; sigma_matrix (n, 4);
     eps_p (n,); damage (n,) D; fail_mode (n,) int32; strain (n, 2, 2) = sym(grad_v) * time.
     """
@@ -68,7 +72,7 @@ def material_point(
     grad_v = jnp.asarray(velocity_gradient, dtype)
 
     def body(carry, _):
-        carry, eff = _step(model, params, carry, grad_v, dt_s)
+        carry, eff = _step(model, params, carry, grad_v, dt_s, flaw_log_draw)
         return carry, _record(carry, eff)
 
     _, out = jax.lax.scan(body, _initial(params, sigma0), None, length=n_steps)
@@ -86,6 +90,7 @@ def uniaxial_plane_strain_point(
     dt: jax.Array | float,
     sigma0: jax.Array | None = None,
     newton_iters: int = 2,
+    flaw_log_draw: jax.Array | None = None,
 ) -> dict[str, jax.Array]:
     """Homogeneous plane-strain uniaxial path: d eps_yy / dt = axial_rate (1/s), sigma_xx = 0.
 
@@ -93,7 +98,8 @@ def uniaxial_plane_strain_point(
     sigma_xx after the update, with the consistent tangent from `jax.jvp` (the elastic value
     (K + 4G/3) dt where the tangent vanishes); the previous rate is the first guess. Returns the
     `material_point` records plus axial_strain (n,), lateral_strain (n,) and
-    axial_stress_pa (n,) = sigma_yy of the weakened stress (tension positive).
+    axial_stress_pa (n,) = sigma_yy of the weakened stress (tension positive). flaw_log_draw
+    (1,) as for `material_point`.
     """
     dtype = params.cohesion_pa.dtype
     axial = jnp.asarray(axial_rate, dtype)
@@ -107,13 +113,13 @@ def uniaxial_plane_strain_point(
         carry, lateral, lat_strain = loop
 
         def residual(lat):
-            return _step(model, params, carry, grad_v(lat), dt)[1][0, XX]
+            return _step(model, params, carry, grad_v(lat), dt, flaw_log_draw)[1][0, XX]
 
         for _ in range(newton_iters):
             res, slope = jax.jvp(residual, (lateral,), (jnp.ones((), dtype),))
             ok = slope > 1e-6 * stiff
             lateral = lateral - res / jnp.where(ok, slope, stiff)
-        carry, eff = _step(model, params, carry, grad_v(lateral), dt)
+        carry, eff = _step(model, params, carry, grad_v(lateral), dt, flaw_log_draw)
         lat_strain = lat_strain + dt * lateral
         return (carry, lateral, lat_strain), {**_record(carry, eff), "lateral_strain": lat_strain}
 
