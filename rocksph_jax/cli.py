@@ -75,6 +75,8 @@ def _cmd_case(args) -> int:
 
 
 def _print_summary(res) -> None:
+    from rocksph_jax.report.metrics import QUASI_STATIC_KE_FRACTION
+
     s = res.summary
     print(
         f"particles {res.n_particles}, steps {res.n_steps}, wall {res.wall_s:.1f} s "
@@ -100,6 +102,13 @@ def _print_summary(res) -> None:
               f"{mpa('crack_damage_MPa')}, residual {mpa('residual_strength_MPa')}; E50 "
               f"tangent {s['tangent_modulus_50_GPa']:.3f} GPa, Poisson's ratio (plane strain) "
               f"{s['poisson_ratio_50']:.3f}; all in summary.json")
+    if s.get("max_ke_over_work_pre_peak") is not None:
+        ke = 100 * s["max_ke_over_work_pre_peak"]
+        line = f"kinetic energy before the peak: at most {ke:.1f} % of the platens' work"
+        if s.get("quasi_static") is False:
+            line += (f" (above {100 * QUASI_STATIC_KE_FRACTION:g} %: inertia adds to the peak at "
+                     "this platen speed; docs/rate.md)")
+        print(line)
     print(f"outputs in {res.out_dir}/: " + ", ".join(p.name for p in res.files))
 
 

@@ -89,3 +89,24 @@ def test_point_strength_excess_follows_the_slow_limit():
         rate = r * EPS_ACT / a
         excess = float(point_strength_pa(EPS_ACT, E, r, rate)) / (E * EPS_ACT) - 1
         assert excess == pytest.approx(2 / (3 * math.sqrt(3) * a**1.5), rel=3 / math.sqrt(a))
+
+
+def _ke_curve(ke_fraction: float) -> dict[str, np.ndarray]:
+    """A linear curve to a peak at 0.3 % strain, then a drop, with kinetic energy a fixed
+    fraction of the external work (the work of the stress, J/m per metre)."""
+    e = np.linspace(0.0, 0.006, 601)
+    s = np.where(e <= 0.003, 6e3 * e, np.maximum(18.0 - 1e4 * (e - 0.003), 3.0))
+    w = np.concatenate([[0.0], np.cumsum(0.5 * (s[1:] + s[:-1]) * np.diff(e))]) * 1e6 * 0.005
+    return {"axial_strain": e, "axial_stress_MPa": s, "lateral_strain": -0.2 * e,
+            "kinetic_energy": ke_fraction * w, "external_work": w,
+            "time_s": e / 2.0, "tensile_failed": np.zeros_like(e), "shear_failed": np.zeros_like(e)}
+
+
+@pytest.mark.parametrize("fraction, quasi", [(0.005, True), (0.05, False)])
+def test_summary_flags_a_run_whose_peak_carries_inertia(fraction, quasi):
+    from rocksph_jax.report.metrics import QUASI_STATIC_KE_FRACTION, run_summary
+
+    out = run_summary(_ke_curve(fraction))
+    assert out["max_ke_over_work_pre_peak"] == pytest.approx(fraction, rel=1e-9)
+    assert out["quasi_static"] is quasi
+    assert (fraction <= QUASI_STATIC_KE_FRACTION) is quasi

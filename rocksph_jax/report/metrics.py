@@ -162,17 +162,24 @@ def lab_summary(
     return out
 
 
+QUASI_STATIC_KE_FRACTION = 0.02  # docs/rate.md: above it the peak rises with the platen speed
+
+
 def run_summary(curve: Mapping[str, np.ndarray],
                 snapshots: Sequence[Mapping[str, Any]] = ()) -> dict[str, Any]:
     """Everything `summary.json` holds: `lab_summary` (UCS-test numbers), `curve_summary`'s
-    extra checks, and the first failure: strain, stress and mode from the curve's counts (to
-    one record interval); `first_failure_where_mm`, the centroid (x, y in mm) and count of the
-    failed particles in the first snapshot that has any (to one snapshot interval)."""
+    extra checks, `quasi_static` (the kinetic energy stayed within QUASI_STATIC_KE_FRACTION of
+    the platens' work before the peak), and the first failure: strain, stress and mode from
+    the curve's counts (to one record interval); `first_failure_where_mm`, the centroid (x, y
+    in mm) and count of the failed particles in the first snapshot that has any (to one
+    snapshot interval)."""
     out: dict[str, Any] = dict(lab_summary(curve))
     extra = curve_summary(curve)
     for k in ("modulus_GPa", "final_stress_MPa", "stress_drop_fraction",
               "max_ke_over_work_pre_peak"):
         out[k] = extra[k]
+    ke = extra["max_ke_over_work_pre_peak"]
+    out["quasi_static"] = bool(ke <= QUASI_STATIC_KE_FRACTION) if np.isfinite(ke) else None
     ff = first_failure(curve)
     out["first_failure_mode"] = None if ff is None else ff["mode"]
     out["first_failure_where_mm"] = None
