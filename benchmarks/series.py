@@ -1,0 +1,248 @@
+"""The lab series: intact, flaw angle, flaw length and double flaws, both damage forms.
+
+    python benchmarks/series.py --quick              # dx 2 mm, continuum form, 5 cases
+    python benchmarks/series.py --dx 2 --seeds 4 --save /tmp/ser/dx2 --figures docs/figures/series
+    python benchmarks/series.py --from /tmp/ser/dx2 --json    # rebuild the table from --save
+    python benchmarks/series.py --dx 1 --forms none --series intact,angle
+
+The built-in case geometry (50 x 100 mm, 14 x 2 mm flaws, platen 0.2 m/s, CFL 0.3, float32):
+the intact specimen; one flaw at 0, 15, 30, 45, 60, 75, 90 deg; flaw length 10 / 14 / 20 /
+26 mm at 45 deg; the double flaws of examples/double_flaw_{a,b,c}.toml. Each case runs in the
+paper's continuum form (heterogeneity "none", log10 k 29) and in the flaw form ("weibull",
+log10 k 33, seeds 0 .. N-1 as one `run.batch`; per-seed numbers averaged, std with ddof 1).
+Per row: peak (MPa), peak / the same form's intact peak, crack initiation stress (the first
+chunk with a failed particle, as benchmarks/heterogeneity.py) and its ratio to the peak,
+strain at peak, whether the run ended past the peak (final stress < 0.9 peak), the crack
+pattern of the final state (`report.cracks`), particles, wall s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+FORMS = {"none": (29.0, ['material.heterogeneity="none"']),
+         "weibull": (33.0, ['material.heterogeneity="weibull"'])}
+FINAL = {"intact": 0.008}  # final strain by series; others DEFAULT_FINAL
+DEFAULT_FINAL = 0.007
+
+
+def cases(quick: bool) -> list[tuple[str, str, Path | None, list[str]]]:
+    """(series, name, case file or None = built-in, --set overrides) of every row."""
+    out = [("intact", "intact", None, ["flaws=[]"])]
+    angles = (0, 45, 90) if quick else (0, 15, 30, 45, 60, 75, 90)
+    out += [("angle", f"{a} deg", None, [f"flaws.0.angle_deg={a}"]) for a in angles]
+    if not quick:
+        out += [("length", f"{L} mm", None, [f"flaws.0.length_mm={L}"]) for L in (10, 14, 20, 26)]
+    for arr in ("a",) if quick else ("a", "b", "c"):
+        out.append(("double", f"double {arr}", ROOT / f"examples/double_flaw_{arr}.toml", []))
+    return out
+
+
+def _member(series, name, form, seed, setup, r) -> dict:
+    from rocksph_jax.report.cracks import crack_pattern, slots_from_flaws
+    from rocksph_jax.report.metrics import curve_summary
+
+    c = r.curve
+    s = np.asarray(c["axial_stress_MPa"], float)
+    k = int(np.argmax(s))
+    init = float("nan")
+    if r.first_failure_steps is not None:
+        t = r.first_failure_steps[1] * float(r.params.dt_s)
+        e0 = float(np.interp(t, c["time_s"], c["axial_strain"]))
+        init = curve_summary(c, damage_onset_strain=e0)["crack_initiation_stress_MPa"]
+    sp = setup.specimen
+    m = crack_pattern(np.asarray(r.state.X0), np.asarray(r.state.fail_mode), sp.dx_m,
+                      slots_from_flaws(sp.flaws), sp.height_m)
+    return {"series": series, "name": name, "form": form, "seed": seed,
+            "dx_mm": sp.dx_m * 1e3, "dt_s": setup.dt_s, "peak_MPa": float(s[k]),
+            "strain_at_peak": float(c["axial_strain"][k]), "crack_init_MPa": init,
+            "final_strain": float(c["axial_strain"][-1]), "past_peak": bool(s[-1] < 0.9 * s[k]),
+            "error": r.error, **m}
+
+
+def run_case(series, name, path, sets, dx_mm, form, n_seeds, save: Path | None) -> list[dict]:
+    """Run one case in one form; returns one dict per member (seed)."""
+    from rocksph_jax import build, load_case
+    from rocksph_jax.run import batch
+
+    log10_k, extra = FORMS[form]
+    base = [f"specimen.dx_mm={dx_mm}", "numerics.chunk_steps=200",
+            f"loading.final_strain={FINAL.get(series, DEFAULT_FINAL)}",
+            f"material.weibull_log10_k={log10_k}", *extra, *sets]
+    seeds = list(range(n_seeds)) if form == "weibull" else [0]
+    setups = [build(load_case(path, [*base, f"material.seed={i}"])) for i in seeds]
+    t0 = time.perf_counter()
+    res = batch.run_batch(setups, snapshots=0)
+    wall = (time.perf_counter() - t0) / len(res)
+    out = []
+    for seed, st, r in zip(seeds, setups, res, strict=True):
+        m = _member(series, name, form, seed, st, r)
+        m["wall_s"] = round(wall, 1)
+        out.append(m)
+        if save is not None:
+            tag = f"{name.replace(' ', '_')}_{form}_{seed}"
+            np.savez_compressed(save / f"{tag}.npz", X0=np.asarray(r.state.X0),
+                                fail_mode=np.asarray(r.state.fail_mode),
+                                strain=r.curve["axial_strain"],
+                                stress_MPa=r.curve["axial_stress_MPa"])
+            with open(save / "members.jsonl", "a") as f:
+                f.write(json.dumps({**m, "npz": f"{tag}.npz"}) + "\n")
+    return out
+
+
+def _mean_std(v: list[float]) -> tuple[float, float]:
+    a = np.asarray([x for x in v if np.isfinite(x)], float)
+    if not a.size:
+        return float("nan"), float("nan")
+    return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else float("nan")
+
+
+def aggregate(members: list[dict]) -> list[dict]:
+    """One row per (case, form): means and stds over the seeds; booleans as fractions; the
+    label as 'word n/N' (its most common value)."""
+    groups: dict[tuple, list[dict]] = collections.OrderedDict()
+    for m in members:
+        groups.setdefault((m["series"], m["name"], m["form"]), []).append(m)
+    intact = {f: np.mean([m["peak_MPa"] for m in g]) for (s, _, f), g in groups.items()
+              if s == "intact"}
+    rows = []
+    for (series, name, form), g in groups.items():
+        row = {"series": series, "name": name, "form": form, "n": len(g), "dx_mm": g[0]["dx_mm"],
+               "dt_s": g[0]["dt_s"], "n_particles": g[0]["n_particles"]}
+        for key in ("peak_MPa", "crack_init_MPa", "strain_at_peak", "tensile_fraction",
+                    "shear_fraction", "n_clusters", "wall_s"):
+            row[key], row[key.replace("_MPa", "") + "_std" + ("_MPa" if "MPa" in key else "")] = (
+                _mean_std([m[key] for m in g]))
+        row["peak_over_intact"] = row["peak_MPa"] / intact[form] if form in intact else np.nan
+        row["init_over_peak"] = float(np.nanmean([m["crack_init_MPa"] / m["peak_MPa"]
+                                                  for m in g]))
+        for key in ("past_peak", "through_going", "coalesced"):
+            row[key] = float(np.mean([m[key] for m in g]))
+        ang = [a for m in g for a in m["tip_crack_angle_deg"] if np.isfinite(a)]
+        row["tip_angle_deg"] = float(np.mean(ang)) if ang else float("nan")
+        word, cnt = collections.Counter(m["label"] for m in g).most_common(1)[0]
+        row["label"] = word if len(g) == 1 else f"{word} {cnt}/{len(g)}"
+        rows.append(row)
+    return rows
+
+
+def print_table(rows: list[dict]) -> None:
+    print("| series | case | form | n | peak (MPa) | peak / intact | crack init (MPa) | init / "
+          "peak | strain at peak (%) | past peak | tensile % | shear % | clusters | through | "
+          "coalesced | tip angle (deg) | pattern | particles | wall s |")
+    print("|" + "---|" * 19)
+    for r in rows:
+        pk = f"{r['peak_MPa']:.2f}" + (f" +- {r['peak_std_MPa']:.2f}" if r["n"] > 1 else "")
+        print(f"| {r['series']} | {r['name']} | {r['form']} | {r['n']} | {pk} | "
+              f"{r['peak_over_intact']:.2f} | {r['crack_init_MPa']:.2f} | "
+              f"{r['init_over_peak']:.2f} | {100 * r['strain_at_peak']:.3f} | "
+              f"{r['past_peak']:.2g} | {100 * r['tensile_fraction']:.1f} | "
+              f"{100 * r['shear_fraction']:.1f} | {r['n_clusters']:.1f} | "
+              f"{r['through_going']:.2g} | {r['coalesced']:.2g} | {r['tip_angle_deg']:.0f} | "
+              f"{r['label']} | {r['n_particles']} | {r['wall_s']:.0f} |", flush=True)
+
+
+def figures(save: Path, members: list[dict], out: Path) -> None:
+    """Per series: curves (continuum solid, flaw-form seed 0 dashed) and final fail maps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    for series in dict.fromkeys(m["series"] for m in members):
+        if series == "intact":
+            continue
+        names = list(dict.fromkeys(m["name"] for m in members if m["series"] == series))
+        names = ["intact", *names]
+        sel = {(m["name"], m["form"]): m for m in members if m["seed"] == 0}
+        fig, ax = plt.subplots(figsize=(6, 3.6), dpi=90)
+        for i, name in enumerate(names):
+            for form, ls in (("none", "-"), ("weibull", "--")):
+                if (name, form) in sel:
+                    d = np.load(save / sel[name, form]["npz"])
+                    ax.plot(100 * d["strain"], d["stress_MPa"], ls, color=f"C{i}", lw=1,
+                            label=f"{name} ({form})" if form == "none" else None)
+        ax.set(xlabel="axial strain (%)", ylabel="axial stress (MPa)",
+               title=f"{series}: continuum (solid), flaw form seed 0 (dashed)")
+        ax.legend(fontsize=6, ncol=2)
+        fig.tight_layout()
+        fig.savefig(out / f"{series}_curves.png")
+        plt.close(fig)
+        forms = [f for f in ("none", "weibull") if any((n, f) in sel for n in names)]
+        fig, axes = plt.subplots(len(forms), len(names), figsize=(1.1 * len(names) + 0.4,
+                                 2.3 * len(forms)), dpi=90, squeeze=False)
+        for row, form in enumerate(forms):
+            for col, name in enumerate(names):
+                a = axes[row, col]
+                a.set_axis_off()
+                if (name, form) not in sel:
+                    continue
+                d, m = np.load(save / sel[name, form]["npz"]), sel[name, form]
+                cols = np.array(["0.85", "tab:blue", "tab:red"])[np.clip(d["fail_mode"], 0, 2)]
+                a.scatter(1e3 * d["X0"][:, 0], 1e3 * d["X0"][:, 1], s=2.2, c=cols, marker="s",
+                          linewidths=0)
+                a.set_aspect("equal")
+                a.set_title(f"{name}\n{form}: {m['label']}", fontsize=6)
+        fig.suptitle(f"{series}: final state (blue tensile, red shear)", fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / f"{series}_fail_maps.png")
+        plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="dx 2 mm, continuum form, 5 cases")
+    ap.add_argument("--json", action="store_true", help="print one JSON list of rows")
+    ap.add_argument("--dx", type=float, default=2.0, help="lattice spacing (mm)")
+    ap.add_argument("--seeds", type=int, default=4, help="flaw-form seeds (>= 2)")
+    ap.add_argument("--forms", default="none,weibull", help="comma-separated damage forms")
+    ap.add_argument("--series", default="intact,angle,length,double",
+                    help="comma-separated series to run")
+    ap.add_argument("--save", type=Path, help="write each member's result to this folder")
+    ap.add_argument("--from", dest="load", type=Path, help="rebuild the rows from a --save folder")
+    ap.add_argument("--figures", type=Path, help="write per-series PNGs here (needs --save/--from)")
+    args = ap.parse_args(argv)
+    forms = ["none"] if args.quick else args.forms.split(",")
+    if args.seeds < 2 or any(f not in FORMS for f in forms):
+        print("series.py: --seeds must be >= 2 and --forms a list of none, weibull",
+              file=sys.stderr)
+        return 2
+    save = args.load or args.save
+    if args.load is not None:
+        members = [json.loads(x) for x in open(args.load / "members.jsonl")]
+    else:
+        if save is not None:
+            save.mkdir(parents=True, exist_ok=True)
+        members = []
+        for series, name, path, sets in cases(args.quick):
+            if series not in args.series.split(","):
+                continue
+            for form in forms:
+                new = run_case(series, name, path, sets, 2.0 if args.quick else args.dx, form,
+                               args.seeds, save)
+                members += new
+                if not args.json:
+                    print(f"# {name} {form}: peaks "
+                          + ", ".join(f"{m['peak_MPa']:.2f}" for m in new)
+                          + f" MPa, {new[0]['label']}, {new[0]['wall_s']} s/run", flush=True)
+    rows = aggregate(members)
+    if args.figures is not None and save is not None:
+        figures(save, members, args.figures)
+    if args.json:
+        print(json.dumps(rows, indent=1, default=float))
+    else:
+        print_table(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
