@@ -13,7 +13,8 @@ log10 k 33, seeds 0 .. N-1 as one `run.batch`; per-seed numbers averaged, std wi
 Per row: peak (MPa), peak / the same form's intact peak, crack initiation stress (the first
 chunk with a failed particle, as benchmarks/heterogeneity.py) and its ratio to the peak,
 strain at peak, whether the run ended past the peak (final stress < 0.9 peak), the crack
-pattern of the final state (`report.cracks`), particles, wall s.
+pattern (`report.cracks`) read at failure: the first chunk after the peak whose stress is below
+0.5 x peak (one snapshot per chunk), and the pattern word of the final state; particles, wall s.
 """
 
 from __future__ import annotations
@@ -30,8 +31,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 FORMS = {"none": (29.0, ['material.heterogeneity="none"']),
          "weibull": (33.0, ['material.heterogeneity="weibull"'])}
-FINAL = {"intact": 0.008}  # final strain by series; others DEFAULT_FINAL
-DEFAULT_FINAL = 0.007
+FINAL = {"intact": 0.008, "75 deg": 0.008, "90 deg": 0.008}  # final strain by case name
+DEFAULT_FINAL = 0.006  # the other cases (their peaks are at 0.2-0.4 % strain)
+LENGTH_REUSE = ("45 deg", "14 mm")  # the default flaw length at 45 deg
+FAILURE_DROP = 0.5  # the crack pattern is read when the post-peak stress first falls below this
 
 
 def cases(quick: bool) -> list[tuple[str, str, Path | None, list[str]]]:
@@ -40,7 +43,8 @@ def cases(quick: bool) -> list[tuple[str, str, Path | None, list[str]]]:
     angles = (0, 45, 90) if quick else (0, 15, 30, 45, 60, 75, 90)
     out += [("angle", f"{a} deg", None, [f"flaws.0.angle_deg={a}"]) for a in angles]
     if not quick:
-        out += [("length", f"{L} mm", None, [f"flaws.0.length_mm={L}"]) for L in (10, 14, 20, 26)]
+        # 14 mm at 45 deg is the 45 deg case: `aggregate` reuses it (LENGTH_REUSE)
+        out += [("length", f"{L} mm", None, [f"flaws.0.length_mm={L}"]) for L in (10, 20, 26)]
     for arr in ("a",) if quick else ("a", "b", "c"):
         out.append(("double", f"double {arr}", ROOT / f"examples/double_flaw_{arr}.toml", []))
     return out
@@ -59,13 +63,32 @@ def _member(series, name, form, seed, setup, r) -> dict:
         e0 = float(np.interp(t, c["time_s"], c["axial_strain"]))
         init = curve_summary(c, damage_onset_strain=e0)["crack_initiation_stress_MPa"]
     sp = setup.specimen
-    m = crack_pattern(np.asarray(r.state.X0), np.asarray(r.state.fail_mode), sp.dx_m,
-                      slots_from_flaws(sp.flaws), sp.height_m)
+    x0, slots = np.asarray(r.state.X0), slots_from_flaws(sp.flaws)
+    e_fail, mode_fail = _at_failure(r, s, k)
+    m = crack_pattern(x0, mode_fail, sp.dx_m, slots, sp.height_m)
+    final = crack_pattern(x0, np.asarray(r.state.fail_mode), sp.dx_m, slots, sp.height_m)
     return {"series": series, "name": name, "form": form, "seed": seed,
             "dx_mm": sp.dx_m * 1e3, "dt_s": setup.dt_s, "peak_MPa": float(s[k]),
             "strain_at_peak": float(c["axial_strain"][k]), "crack_init_MPa": init,
             "final_strain": float(c["axial_strain"][-1]), "past_peak": bool(s[-1] < 0.9 * s[k]),
-            "error": r.error, **m}
+            "failure_strain": e_fail, "final_label": final["label"],
+            "final_failed_fraction": final["failed_fraction"], "error": r.error, **m}
+
+
+def _peak(r) -> tuple[np.ndarray, int]:
+    s = np.asarray(r.curve["axial_stress_MPa"], float)
+    return s, int(np.argmax(s))
+
+
+def _at_failure(r, s: np.ndarray, k: int) -> tuple[float, np.ndarray]:
+    """(axial strain, fail_mode (N,)) of the first snapshot after the peak whose stress is below
+    FAILURE_DROP x peak (the specimen has failed); the final state if none is."""
+    c = r.curve
+    for sn in r.snapshots:
+        t = float(sn["time_s"])
+        if t > float(c["time_s"][k]) and np.interp(t, c["time_s"], s) < FAILURE_DROP * s[k]:
+            return float(np.interp(t, c["time_s"], c["axial_strain"])), np.asarray(sn["fail_mode"])
+    return float(c["axial_strain"][-1]), np.asarray(r.state.fail_mode)
 
 
 def run_case(series, name, path, sets, dx_mm, form, n_seeds, save: Path | None) -> list[dict]:
@@ -75,12 +98,12 @@ def run_case(series, name, path, sets, dx_mm, form, n_seeds, save: Path | None) 
 
     log10_k, extra = FORMS[form]
     base = [f"specimen.dx_mm={dx_mm}", "numerics.chunk_steps=200",
-            f"loading.final_strain={FINAL.get(series, DEFAULT_FINAL)}",
+            f"loading.final_strain={FINAL.get(name, DEFAULT_FINAL)}",
             f"material.weibull_log10_k={log10_k}", *extra, *sets]
     seeds = list(range(n_seeds)) if form == "weibull" else [0]
     setups = [build(load_case(path, [*base, f"material.seed={i}"])) for i in seeds]
     t0 = time.perf_counter()
-    res = batch.run_batch(setups, snapshots=0)
+    res = batch.run_batch(setups, snapshots=setups[0].n_steps // setups[0].chunk_steps)
     wall = (time.perf_counter() - t0) / len(res)
     out = []
     for seed, st, r in zip(seeds, setups, res, strict=True):
@@ -91,6 +114,7 @@ def run_case(series, name, path, sets, dx_mm, form, n_seeds, save: Path | None) 
             tag = f"{name.replace(' ', '_')}_{form}_{seed}"
             np.savez_compressed(save / f"{tag}.npz", X0=np.asarray(r.state.X0),
                                 fail_mode=np.asarray(r.state.fail_mode),
+                                fail_mode_at_failure=_at_failure(r, *_peak(r))[1],
                                 strain=r.curve["axial_strain"],
                                 stress_MPa=r.curve["axial_stress_MPa"])
             with open(save / "members.jsonl", "a") as f:
@@ -105,12 +129,25 @@ def _mean_std(v: list[float]) -> tuple[float, float]:
     return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else float("nan")
 
 
+def _number(name: str) -> float:
+    try:
+        return float(name.split()[0])
+    except ValueError:
+        return 0.0
+
+
 def aggregate(members: list[dict]) -> list[dict]:
     """One row per (case, form): means and stds over the seeds; booleans as fractions; the
     label as 'word n/N' (its most common value)."""
     groups: dict[tuple, list[dict]] = collections.OrderedDict()
     for m in members:
         groups.setdefault((m["series"], m["name"], m["form"]), []).append(m)
+    for form in FORMS:  # the length series' 14 mm row is the 45 deg row
+        if ("angle", LENGTH_REUSE[0], form) in groups:
+            groups[("length", LENGTH_REUSE[1], form)] = groups[("angle", LENGTH_REUSE[0], form)]
+    order = {s: i for i, s in enumerate(("intact", "angle", "length", "double"))}
+    groups = collections.OrderedDict(sorted(groups.items(), key=lambda kv: (
+        order.get(kv[0][0], 9), _number(kv[0][1]), kv[0][1], kv[0][2])))
     intact = {f: np.mean([m["peak_MPa"] for m in g]) for (s, _, f), g in groups.items()
               if s == "intact"}
     rows = []
@@ -128,26 +165,35 @@ def aggregate(members: list[dict]) -> list[dict]:
             row[key] = float(np.mean([m[key] for m in g]))
         ang = [a for m in g for a in m["tip_crack_angle_deg"] if np.isfinite(a)]
         row["tip_angle_deg"] = float(np.mean(ang)) if ang else float("nan")
-        word, cnt = collections.Counter(m["label"] for m in g).most_common(1)[0]
-        row["label"] = word if len(g) == 1 else f"{word} {cnt}/{len(g)}"
+        for key in ("label", "final_label"):
+            word, cnt = collections.Counter(m[key] for m in g).most_common(1)[0]
+            row[key] = word if len(g) == 1 else f"{word} {cnt}/{len(g)}"
+        row["failure_strain"] = float(np.mean([m["failure_strain"] for m in g]))
         rows.append(row)
     return rows
 
 
 def print_table(rows: list[dict]) -> None:
-    print("| series | case | form | n | peak (MPa) | peak / intact | crack init (MPa) | init / "
-          "peak | strain at peak (%) | past peak | tensile % | shear % | clusters | through | "
-          "coalesced | tip angle (deg) | pattern | particles | wall s |")
-    print("|" + "---|" * 19)
+    """Two markdown tables: strength (peak, crack initiation) and crack pattern."""
+    print("| series | case | form | n | peak (MPa) | peak / intact | crack init (MPa) | "
+          "init / peak | strain at peak (%) | past peak | particles | wall s |")
+    print("|" + "---|" * 12)
     for r in rows:
         pk = f"{r['peak_MPa']:.2f}" + (f" +- {r['peak_std_MPa']:.2f}" if r["n"] > 1 else "")
         print(f"| {r['series']} | {r['name']} | {r['form']} | {r['n']} | {pk} | "
               f"{r['peak_over_intact']:.2f} | {r['crack_init_MPa']:.2f} | "
               f"{r['init_over_peak']:.2f} | {100 * r['strain_at_peak']:.3f} | "
-              f"{r['past_peak']:.2g} | {100 * r['tensile_fraction']:.1f} | "
-              f"{100 * r['shear_fraction']:.1f} | {r['n_clusters']:.1f} | "
-              f"{r['through_going']:.2g} | {r['coalesced']:.2g} | {r['tip_angle_deg']:.0f} | "
-              f"{r['label']} | {r['n_particles']} | {r['wall_s']:.0f} |", flush=True)
+              f"{r['past_peak']:.2g} | {r['n_particles']} | {r['wall_s']:.0f} |")
+    print()
+    print("| series | case | form | tensile % | shear % | clusters | through-going | "
+          "coalesced | tip-crack angle (deg) | pattern | read at strain (%) | pattern at end |")
+    print("|" + "---|" * 12)
+    for r in rows:
+        print(f"| {r['series']} | {r['name']} | {r['form']} | "
+              f"{100 * r['tensile_fraction']:.1f} | {100 * r['shear_fraction']:.1f} | "
+              f"{r['n_clusters']:.1f} | {r['through_going']:.2g} | {r['coalesced']:.2g} | "
+              f"{r['tip_angle_deg']:.0f} | {r['label']} | {100 * r['failure_strain']:.3f} | "
+              f"{r['final_label']} |", flush=True)
 
 
 def figures(save: Path, members: list[dict], out: Path) -> None:
@@ -187,12 +233,13 @@ def figures(save: Path, members: list[dict], out: Path) -> None:
                 if (name, form) not in sel:
                     continue
                 d, m = np.load(save / sel[name, form]["npz"]), sel[name, form]
-                cols = np.array(["0.85", "tab:blue", "tab:red"])[np.clip(d["fail_mode"], 0, 2)]
+                fm = np.clip(d["fail_mode_at_failure"], 0, 2)
+                cols = np.array(["0.85", "tab:blue", "tab:red"])[fm]
                 a.scatter(1e3 * d["X0"][:, 0], 1e3 * d["X0"][:, 1], s=2.2, c=cols, marker="s",
                           linewidths=0)
                 a.set_aspect("equal")
                 a.set_title(f"{name}\n{form}: {m['label']}", fontsize=6)
-        fig.suptitle(f"{series}: final state (blue tensile, red shear)", fontsize=8)
+        fig.suptitle(f"{series}: at failure (blue tensile, red shear)", fontsize=8)
         fig.tight_layout()
         fig.savefig(out / f"{series}_fail_maps.png")
         plt.close(fig)
@@ -207,6 +254,7 @@ def main(argv=None) -> int:
     ap.add_argument("--forms", default="none,weibull", help="comma-separated damage forms")
     ap.add_argument("--series", default="intact,angle,length,double",
                     help="comma-separated series to run")
+    ap.add_argument("--only", help="comma-separated case names to run (e.g. '75 deg,90 deg')")
     ap.add_argument("--save", type=Path, help="write each member's result to this folder")
     ap.add_argument("--from", dest="load", type=Path, help="rebuild the rows from a --save folder")
     ap.add_argument("--figures", type=Path, help="write per-series PNGs here (needs --save/--from)")
@@ -224,7 +272,8 @@ def main(argv=None) -> int:
             save.mkdir(parents=True, exist_ok=True)
         members = []
         for series, name, path, sets in cases(args.quick):
-            if series not in args.series.split(","):
+            if series not in args.series.split(",") or (
+                    args.only and name not in args.only.split(",")):
                 continue
             for form in forms:
                 new = run_case(series, name, path, sets, 2.0 if args.quick else args.dx, form,
