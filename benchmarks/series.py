@@ -165,6 +165,8 @@ def aggregate(members: list[dict]) -> list[dict]:
             row[key] = float(np.mean([m[key] for m in g]))
         ang = [a for m in g for a in m["tip_crack_angle_deg"] if np.isfinite(a)]
         row["tip_angle_deg"] = float(np.mean(ang)) if ang else float("nan")
+        el = [a for m in g for a in m["tip_crack_elongation"] if np.isfinite(a)]
+        row["tip_elongation"] = float(np.mean(el)) if el else float("nan")
         for key in ("label", "final_label"):
             word, cnt = collections.Counter(m[key] for m in g).most_common(1)[0]
             row[key] = word if len(g) == 1 else f"{word} {cnt}/{len(g)}"
@@ -186,13 +188,15 @@ def print_table(rows: list[dict]) -> None:
               f"{r['past_peak']:.2g} | {r['n_particles']} | {r['wall_s']:.0f} |")
     print()
     print("| series | case | form | tensile % | shear % | clusters | through-going | "
-          "coalesced | tip-crack angle (deg) | pattern | read at strain (%) | pattern at end |")
-    print("|" + "---|" * 12)
+          "coalesced | tip-crack angle (deg) | elongation | pattern | read at strain (%) | "
+          "pattern at end |")
+    print("|" + "---|" * 13)
     for r in rows:
         print(f"| {r['series']} | {r['name']} | {r['form']} | "
               f"{100 * r['tensile_fraction']:.1f} | {100 * r['shear_fraction']:.1f} | "
               f"{r['n_clusters']:.1f} | {r['through_going']:.2g} | {r['coalesced']:.2g} | "
-              f"{r['tip_angle_deg']:.0f} | {r['label']} | {100 * r['failure_strain']:.3f} | "
+              f"{r['tip_angle_deg']:.0f} | {r['tip_elongation']:.1f} | {r['label']} | "
+              f"{100 * r['failure_strain']:.3f} | "
               f"{r['final_label']} |", flush=True)
 
 
