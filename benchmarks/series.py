@@ -3,6 +3,7 @@
     python benchmarks/series.py --quick              # dx 2 mm, continuum form, 5 cases
     python benchmarks/series.py --dx 2 --seeds 4 --save /tmp/ser/dx2 --figures docs/figures/series
     python benchmarks/series.py --from /tmp/ser/dx2 --json    # rebuild the table from --save
+    python benchmarks/series.py --from /tmp/ser/dx2 --remeasure   # ... with report.cracks anew
     python benchmarks/series.py --dx 1 --forms none --series intact,angle
 
 The built-in case geometry (50 x 100 mm, 14 x 2 mm flaws, platen 0.2 m/s, CFL 0.3, float32):
@@ -25,6 +26,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -122,6 +124,28 @@ def run_case(series, name, path, sets, dx_mm, form, n_seeds, save: Path | None) 
     return out
 
 
+def remeasure(members: list[dict], save: Path) -> None:
+    """Recompute every member's crack measures from its saved fail maps (`--save` .npz), in
+    place: a changed `report.cracks` needs no rerun. The flaw geometry is rebuilt from the case."""
+    from rocksph_jax import build, load_case
+    from rocksph_jax.report.cracks import crack_pattern, slots_from_flaws
+
+    table = {name: (path, sets) for _, name, path, sets in cases(False)}
+    specimens: dict[tuple, Any] = {}
+    for m in members:
+        key = (m["name"], m["dx_mm"])
+        if key not in specimens:
+            path, sets = table[m["name"]]
+            specimens[key] = build(load_case(path, [f"specimen.dx_mm={m['dx_mm']}",
+                                                    *sets])).specimen
+        sp = specimens[key]
+        d = np.load(save / m["npz"])
+        slots = slots_from_flaws(sp.flaws)
+        m.update(crack_pattern(d["X0"], d["fail_mode_at_failure"], sp.dx_m, slots, sp.height_m))
+        m["final_label"] = crack_pattern(d["X0"], d["fail_mode"], sp.dx_m, slots,
+                                         sp.height_m)["label"]
+
+
 def _mean_std(v: list[float]) -> tuple[float, float]:
     a = np.asarray([x for x in v if np.isfinite(x)], float)
     if not a.size:
@@ -165,8 +189,12 @@ def aggregate(members: list[dict]) -> list[dict]:
             row[key] = float(np.mean([m[key] for m in g]))
         ang = [a for m in g for a in m["tip_crack_angle_deg"] if np.isfinite(a)]
         row["tip_angle_deg"] = float(np.mean(ang)) if ang else float("nan")
-        el = [a for m in g for a in m["tip_crack_elongation"] if np.isfinite(a)]
-        row["tip_elongation"] = float(np.mean(el)) if el else float("nan")
+        for key, col in (("tip_crack_elongation", "tip_elongation"),
+                         ("tip_crack_tensile_share", "tip_tensile_share"),
+                         ("tip_tensile_angle_deg", "tip_tensile_angle_deg"),
+                         ("tip_shear_angle_deg", "tip_shear_angle_deg")):
+            v = [a for m in g for a in m.get(key, []) if np.isfinite(a)]
+            row[col] = float(np.mean(v)) if v else float("nan")
         for key in ("label", "final_label"):
             word, cnt = collections.Counter(m[key] for m in g).most_common(1)[0]
             row[key] = word if len(g) == 1 else f"{word} {cnt}/{len(g)}"
@@ -188,14 +216,16 @@ def print_table(rows: list[dict]) -> None:
               f"{r['past_peak']:.2g} | {r['n_particles']} | {r['wall_s']:.0f} |")
     print()
     print("| series | case | form | tensile % | shear % | clusters | through-going | "
-          "coalesced | tip-crack angle (deg) | elongation | pattern | read at strain (%) | "
-          "pattern at end |")
-    print("|" + "---|" * 13)
+          "coalesced | tip-crack angle (deg) | elongation | tip tensile share | tensile / "
+          "shear tip angle (deg) | pattern | read at strain (%) | pattern at end |")
+    print("|" + "---|" * 15)
     for r in rows:
         print(f"| {r['series']} | {r['name']} | {r['form']} | "
               f"{100 * r['tensile_fraction']:.1f} | {100 * r['shear_fraction']:.1f} | "
               f"{r['n_clusters']:.1f} | {r['through_going']:.2g} | {r['coalesced']:.2g} | "
-              f"{r['tip_angle_deg']:.0f} | {r['tip_elongation']:.1f} | {r['label']} | "
+              f"{r['tip_angle_deg']:.0f} | {r['tip_elongation']:.1f} | "
+              f"{r['tip_tensile_share']:.2f} | {r['tip_tensile_angle_deg']:.0f} / "
+              f"{r['tip_shear_angle_deg']:.0f} | {r['label']} | "
               f"{100 * r['failure_strain']:.3f} | "
               f"{r['final_label']} |", flush=True)
 
@@ -211,7 +241,8 @@ def figures(save: Path, members: list[dict], out: Path) -> None:
     for series in dict.fromkeys(m["series"] for m in members):
         if series == "intact":
             continue
-        names = list(dict.fromkeys(m["name"] for m in members if m["series"] == series))
+        names = sorted(dict.fromkeys(m["name"] for m in members if m["series"] == series),
+                       key=_number)
         names = ["intact", *names]
         sel = {(m["name"], m["form"]): m for m in members if m["seed"] == 0}
         fig, ax = plt.subplots(figsize=(6, 3.6), dpi=90)
@@ -261,6 +292,8 @@ def main(argv=None) -> int:
     ap.add_argument("--only", help="comma-separated case names to run (e.g. '75 deg,90 deg')")
     ap.add_argument("--save", type=Path, help="write each member's result to this folder")
     ap.add_argument("--from", dest="load", type=Path, help="rebuild the rows from a --save folder")
+    ap.add_argument("--remeasure", action="store_true",
+                    help="with --from: recompute the crack measures from the saved fail maps")
     ap.add_argument("--figures", type=Path, help="write per-series PNGs here (needs --save/--from)")
     args = ap.parse_args(argv)
     forms = ["none"] if args.quick else args.forms.split(",")
@@ -271,6 +304,8 @@ def main(argv=None) -> int:
     save = args.load or args.save
     if args.load is not None:
         members = [json.loads(x) for x in open(args.load / "members.jsonl")]
+        if args.remeasure:
+            remeasure(members, args.load)
     else:
         if save is not None:
             save.mkdir(parents=True, exist_ok=True)

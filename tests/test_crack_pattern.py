@@ -44,21 +44,36 @@ def test_no_failure_is_none():
     assert math.isnan(m["tip_crack_angle_deg"][0])
 
 
-def test_vertical_wings_from_the_tips():
+@pytest.mark.parametrize("code, word", [(1, "wing"), (2, "shear")])
+def test_vertical_wings_from_the_tips(code, word):
     s = _slot(20, 40, 45)
     x0 = _lattice([s])
     lo, hi = s.tips_m  # lower-left and upper-right tips
     wing = (_band(x0, hi, hi + [0, 15e-3], 0.6 * DX)
             | _band(x0, lo, lo - [0, 15e-3], 0.6 * DX))
-    mode = np.where(wing, 1, 0)
+    mode = np.where(wing, code, 0)
     m = crack_pattern(x0, mode, DX, [s], H)
-    assert m["n_tensile"] == int(wing.sum()) and m["n_shear"] == 0
-    assert m["tensile_fraction"] == pytest.approx(wing.sum() / len(x0))
+    n_mode = (m["n_tensile"], m["n_shear"])[code - 1]
+    assert n_mode == int(wing.sum()) and m["n_tensile"] + m["n_shear"] == int(wing.sum())
+    assert m["failed_fraction"] == pytest.approx(wing.sum() / len(x0))
+    assert m["tip_crack_tensile_share"][0] == (1.0 if code == 1 else 0.0)
     assert m["n_clusters"] == 2 and m["flaw_touched"] == [True]
     assert m["tip_crack_angle_deg"][0] < 8.0  # a vertical band: ~0 deg from the load axis
     assert m["tip_crack_elongation"][0] > 5.0
     assert not m["through_going"] and not m["coalesced"]
-    assert m["label"] == "wing"
+    assert m["label"] == word  # a vertical band of shear failures is not a wing crack
+
+
+def test_mirror_image_bands_from_a_horizontal_flaw_do_not_cancel():
+    s = _slot(20, 40, 0)
+    x0 = _lattice([s])
+    lo, hi = s.tips_m  # left and right tips
+    up = 14e-3 * np.array([math.sin(math.radians(35)), math.cos(math.radians(35))])
+    bands = (_band(x0, hi, hi + up * [1, 1], 0.6 * DX)  # up and out to the right
+             | _band(x0, lo, lo + up * [-1, 1], 0.6 * DX))  # up and out to the left
+    m = crack_pattern(x0, np.where(bands, 2, 0), DX, [s], H)
+    assert m["tip_crack_angle_deg"][0] == pytest.approx(35.0, abs=6.0)
+    assert m["label"] == "shear"
 
 
 def test_coplanar_shear_crack():
@@ -114,3 +129,18 @@ def test_slots_from_scene_flaws_match_the_flaw_geometry():
     assert np.linalg.norm(s.tips_m[1] - s.tips_m[0]) == pytest.approx(14e-3)
     pts = np.array([[20e-3, 40e-3], [20e-3, 45e-3]])
     assert np.array_equal(s.distance_m(pts) <= 0, f.contains(pts))
+
+
+def test_wings_and_shear_bands_from_the_same_tips_are_told_apart():
+    s = _slot(20, 40, 30)  # 60 deg from the load axis
+    x0 = _lattice([s])
+    lo, hi = s.tips_m
+    wing = (_band(x0, hi, hi + [0, 10e-3], 0.6 * DX)
+            | _band(x0, lo, lo - [0, 10e-3], 0.6 * DX))
+    out = 13e-3 * np.array([math.sin(math.radians(30)), math.cos(math.radians(30))])
+    shear = (_band(x0, hi, hi + out, 1.2 * DX) | _band(x0, lo, lo - out, 1.2 * DX)) & ~wing
+    m = crack_pattern(x0, np.where(wing, 1, np.where(shear, 2, 0)), DX, [s], H)
+    assert shear.sum() > wing.sum()  # shear dominates the count
+    assert m["tip_tensile_angle_deg"][0] < 8.0
+    assert m["tip_shear_angle_deg"][0] == pytest.approx(30.0, abs=6.0)
+    assert m["label"] == "wing+shear"

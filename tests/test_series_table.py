@@ -26,6 +26,8 @@ def _member(series, name, form, seed, peak, label="wing", coalesced=False):
             "strain_at_peak": 0.003, "tensile_fraction": 0.1, "shear_fraction": 0.05,
             "n_clusters": 2, "wall_s": 1.0, "past_peak": True, "through_going": False,
             "coalesced": coalesced, "tip_crack_angle_deg": [10.0], "tip_crack_elongation": [3.0],
+            "tip_crack_tensile_share": [0.8], "tip_tensile_angle_deg": [5.0],
+            "tip_shear_angle_deg": [float("nan")],
             "label": label, "final_label": label, "failure_strain": 0.0033}
 
 

@@ -17,12 +17,17 @@ What `crack_pattern` measures (all in the reference configuration):
   and the bottom 10 % band;
 * per flaw, the direction of the crack grown from its tips: the failed particles of the clusters
   that touch the flaw, without the flaw's rim (those within `link` dx of the slot) and within one
-  flaw length of the nearest tip; their second-moment tensor about that tip,
-  T = sum (p - tip)(p - tip)^T, summed over both tips. The principal axis of T (largest
-  eigenvalue) gives `tip_crack_angle_deg`, its angle from the loading (vertical) axis in
-  [0, 90] deg: ~0 for wing (tensile) cracks parallel to the load, 90 - alpha for a coplanar
-  crack of a flaw at alpha from the horizontal (45 deg: 45). `tip_crack_elongation` =
-  sqrt(l_max / l_min) of T (1: no direction; large: a straight crack).
+  flaw length of the nearer tip; per tip, the second-moment tensor of its points about it,
+  T = sum (p - tip)(p - tip)^T. The principal axis of T (largest eigenvalue) has an angle from
+  the loading (vertical) axis in [0, 90] deg; `tip_crack_angle_deg` is the two tips' angles
+  averaged (weighted by their point counts; unsigned, so mirror-image cracks do not cancel):
+  ~0 for wing (tensile) cracks parallel to the load, 90 - alpha for a coplanar crack of a flaw
+  at alpha from the horizontal (45 deg: 45). `tip_crack_elongation` = sqrt(l_max / l_min) of T
+  (1: no direction; large: a straight crack), averaged the same way;
+  `tip_crack_tensile_share`: the fraction of those particles that failed in tension;
+  `tip_tensile_angle_deg` / `tip_shear_angle_deg`: the same angle for the tensile-failed and
+  the shear-failed particles alone (wing cracks and shear bands often leave one tip together;
+  nan with fewer than MIN_POINTS = 4 particles of that mode).
 
 `pattern_label` turns these numbers into one word (its rule is in its docstring).
 """
@@ -40,6 +45,7 @@ __all__ = ["Slot", "slots_from_flaws", "crack_clusters", "crack_pattern", "patte
 EDGE_BAND = 0.10  # fraction of the height: top / bottom band a through-going crack touches
 WING_MAX_DEG = 25.0  # tip cracks this close to the load axis are wing cracks
 COPLANAR_TOL_DEG = 15.0  # tip cracks this close to the flaw's own direction are coplanar
+MIN_POINTS = 4  # particles of one failure mode needed to give that mode's tip-crack direction
 
 
 class Slot(NamedTuple):
@@ -118,19 +124,27 @@ def crack_clusters(X0_m: np.ndarray, failed: np.ndarray, dx_m: float,
 
 
 def _tip_direction(p: np.ndarray, slot: Slot) -> tuple[float, float]:
-    """(angle from the load axis in deg, elongation) of points p (M, 2) about the nearer tip;
-    (nan, nan) for fewer than 2 points."""
-    if len(p) < 2:
-        return float("nan"), float("nan")
+    """(angle from the load axis in deg, elongation) of the points p (M, 2) grown from the
+    slot's tips: per tip, the principal axis of the second-moment tensor of its points (those
+    nearer to it than to the other tip) about the tip; the two tips' angles (unsigned, so that
+    mirror-image cracks do not cancel) and elongations averaged weighted by their point counts.
+    (nan, nan) where no tip has 2 points."""
     tips = slot.tips_m
     near = np.argmin(np.linalg.norm(p[:, None, :] - tips[None], axis=2), axis=1)
-    r = p - tips[near]
-    t = r.T @ r
-    w, v = np.linalg.eigh(t)
-    axis = v[:, 1]
-    angle = float(np.degrees(np.arctan2(abs(axis[0]), abs(axis[1]))))
-    elong = float(np.sqrt(w[1] / w[0])) if w[0] > 0 else float("inf")
-    return angle, elong
+    angles, elongs, weights = [], [], []
+    for t in range(2):
+        r = p[near == t] - tips[t]
+        if len(r) < 2:
+            continue
+        w, v = np.linalg.eigh(r.T @ r)
+        axis = v[:, 1]
+        angles.append(float(np.degrees(np.arctan2(abs(axis[0]), abs(axis[1])))))
+        elongs.append(float(np.sqrt(w[1] / w[0])) if w[0] > 0 else float("inf"))
+        weights.append(len(r))
+    if not weights:
+        return float("nan"), float("nan")
+    return float(np.average(angles, weights=weights)), float(np.average(elongs,
+                                                                          weights=weights))
 
 
 def crack_pattern(X0_m: np.ndarray, fail_mode: np.ndarray, dx_m: float,
@@ -155,7 +169,7 @@ def crack_pattern(X0_m: np.ndarray, fail_mode: np.ndarray, dx_m: float,
     through = any(np.any(lo & (labels == c)) and np.any(hi & (labels == c)) for c in range(n_cl))
     reach = link * dx_m
     touched_by: list[set[int]] = []
-    angles, elongs = [], []
+    angles, elongs, tens, wing, shear = [], [], [], [], []
     for s in slots:
         dist = s.distance_m(X0_m)
         cl = set(labels[failed & (dist <= reach)].tolist())
@@ -167,6 +181,11 @@ def crack_pattern(X0_m: np.ndarray, fail_mode: np.ndarray, dx_m: float,
         a, e = _tip_direction(X0_m[sel], s)
         angles.append(a)
         elongs.append(e)
+        tens.append(float(np.mean(mode[sel] == 1)) if sel.any() else float("nan"))
+        for code, store in ((1, wing), (2, shear)):
+            part = sel & (mode == code)
+            store.append(_tip_direction(X0_m[part], s)[0] if part.sum() >= MIN_POINTS
+                         else float("nan"))
     coalesced = any(touched_by[i] & touched_by[j]
                     for i in range(len(slots)) for j in range(i))
     out: dict[str, Any] = {
@@ -180,6 +199,8 @@ def crack_pattern(X0_m: np.ndarray, fail_mode: np.ndarray, dx_m: float,
         "through_going": bool(through), "coalesced": bool(coalesced),
         "flaw_touched": [bool(c) for c in touched_by],
         "tip_crack_angle_deg": angles, "tip_crack_elongation": elongs,
+        "tip_crack_tensile_share": tens,
+        "tip_tensile_angle_deg": wing, "tip_shear_angle_deg": shear,
     }
     out["label"] = pattern_label(out, [s.angle_from_load_deg for s in slots])
     return out
@@ -190,10 +211,15 @@ def pattern_label(m: dict[str, Any], flaw_from_load_deg: Sequence[float]) -> str
 
     1. "none": no failed particle.
     2. "coalesced": one cluster touches two flaws.
-    3. a crack touches a flaw (mean tip-crack angle theta over the touched flaws, from the
-       load axis): "wing" if theta <= WING_MAX_DEG (25 deg); "coplanar" if theta is within
-       COPLANAR_TOL_DEG (15 deg) of the flaws' own angle from the load axis; else "mixed".
-    4. no crack touches a flaw: "splitting" if a cluster is through-going and mostly tensile
+    3. a crack grew from a flaw's tips (over the touched flaws: tensile share = the mean
+       tensile fraction of the tip-crack particles; theta_t, theta_s = the mean directions,
+       from the load axis, of their tensile and shear particles; phi = the flaws' own angle
+       from the load axis; "wings" = theta_t <= WING_MAX_DEG, 25 deg):
+       tensile share >= 0.5: "wing" with wings, "coplanar" if |theta_t - phi| <= 15 deg
+       (COPLANAR_TOL_DEG), else "mixed"; tensile share < 0.5: "coplanar" if
+       |theta_s - phi| <= 15 deg, "wing+shear" with wings (wing cracks plus inclined shear
+       bands from the tips), else "shear".
+    4. no crack grew from a flaw: "splitting" if a cluster is through-going and mostly tensile
        (tensile >= shear particles), "shear-band" if through-going and mostly shear, else
        "scattered".
     """
@@ -201,15 +227,24 @@ def pattern_label(m: dict[str, Any], flaw_from_load_deg: Sequence[float]) -> str
         return "none"
     if m["coalesced"]:
         return "coalesced"
-    touched = [i for i, t in enumerate(m["flaw_touched"]) if t]
-    th = [m["tip_crack_angle_deg"][i] for i in touched]
-    th = [t for t in th if np.isfinite(t)]
-    if th:
-        theta = float(np.mean(th))
-        flaw = float(np.mean([flaw_from_load_deg[i] for i in touched]))
-        if theta <= WING_MAX_DEG:
-            return "wing"
-        return "coplanar" if abs(theta - flaw) <= COPLANAR_TOL_DEG else "mixed"
+    touched = [i for i, t in enumerate(m["flaw_touched"])
+               if t and np.isfinite(m["tip_crack_angle_deg"][i])]
+    if touched:
+        def mean(key: str) -> float:
+            v = [m[key][i] for i in touched if np.isfinite(m[key][i])]
+            return float(np.mean(v)) if v else float("nan")
+
+        share, phi = mean("tip_crack_tensile_share"), float(
+            np.mean([flaw_from_load_deg[i] for i in touched]))
+        theta_t, theta_s = mean("tip_tensile_angle_deg"), mean("tip_shear_angle_deg")
+        wings = bool(theta_t <= WING_MAX_DEG)
+        if share >= 0.5:
+            if wings:
+                return "wing"
+            return "coplanar" if abs(theta_t - phi) <= COPLANAR_TOL_DEG else "mixed"
+        if abs(theta_s - phi) <= COPLANAR_TOL_DEG:
+            return "coplanar"
+        return "wing+shear" if wings else "shear"
     if m["through_going"]:
         return "splitting" if m["n_tensile"] >= m["n_shear"] else "shear-band"
     return "scattered"
