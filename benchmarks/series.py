@@ -326,7 +326,8 @@ def main(argv=None) -> int:
     if args.figures is not None and save is not None:
         figures(save, members, args.figures)
     if args.json:
-        print(json.dumps(rows, indent=1, default=float))
+        print(json.dumps([{k: None if isinstance(v, float) and not np.isfinite(v) else v
+                           for k, v in r.items()} for r in rows], indent=1, default=float))
     else:
         print_table(rows)
     return 0
