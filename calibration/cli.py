@@ -34,6 +34,8 @@ from typing import Any
 
 import numpy as np
 
+from calibration import ensemble_cli
+
 __all__ = ["add_parser", "main_calibrate", "parse_args", "calibrate_case", "DEFAULT_SHARPNESS",
            "DEFAULT_ITERATIONS", "DEFAULT_SCREEN"]
 
@@ -101,6 +103,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="after the fit, profile the worst-determined parameter: refit the "
                         "others with it pinned at K latent steps each side (1-5: +-2.5, 5, "
                         "10, 20, 40 %%; 2K short fits; 0: none, default)")
+    ensemble_cli.add_arguments(p)
     p.add_argument("--no-figures", action="store_true", help="write fit.json only")
     p.add_argument("--out", default=None, help="output folder (default calibrations/<case>)")
     p.set_defaults(func=main_calibrate)
@@ -232,6 +235,16 @@ def _run_fit(args, problem, z0, out: Path, names):
     return best, results, z0
 
 
+def _refit(args, problem, z0, out: Path, k: int):
+    """The fit continued from z0 on a refreshed noise model (state file of refresh k)."""
+    from calibration import fit
+
+    best = fit.fit(problem, z0, method=args.method, iterations=args.iterations,
+                   learning_rate=args.learning_rate, resume=args.resume,
+                   state_file=out / f"fit_state_noise{k + 1}.json")
+    return best, [best]
+
+
 def _profile(args, problem, z, rep, specs) -> dict | None:
     """`--profile`: the profile of the worst-determined parameter (calibration/profile.py)."""
     if not args.profile:
@@ -275,6 +288,10 @@ def main_calibrate(args: argparse.Namespace) -> int:
     case = parts[0].case
     x0 = transforms.params_value(parts[0].problem.params, specs, parts[0].setup.model)
     z0 = problem.latent(x0)
+    if args.ensemble:
+        parts, problem = ensemble_cli.from_args(args, parts, z0)
+    else:
+        ensemble_cli.check_unused(args)
     out = Path(args.out or f"calibrations/{case['meta']['name']}")
     out.mkdir(parents=True, exist_ok=True)
     for p in parts:
@@ -284,8 +301,11 @@ def main_calibrate(args: argparse.Namespace) -> int:
               f"{p.problem.stations.n} stations up to {p.problem.stations.strain[-1]:.5g}")
     print(f"fit {problem.names} by {args.method} ({args.mode} mode)")
     best, all_results, z_fit0 = _run_fit(args, problem, z0, out, problem.names)
+    if args.ensemble:
+        parts, problem, best, noise = ensemble_cli.refresh(
+            args, parts, problem, best, lambda pb, z, k: _refit(args, pb, z, out, k))
     r, Jz, _, _ = problem.outputs_jacobian(best.z)
-    rep = report.uncertainty(specs, best.z, r, Jz)
+    rep = report.uncertainty(specs, best.z, r, Jz, absolute_sigma=bool(args.ensemble))
     prof = _profile(args, problem, best.z, rep, specs)
     info = analysis.analyse(problem, best.z)
     # one uncertainty everywhere: the report's (latent coordinate; NaN -> null where unbounded)
@@ -358,6 +378,8 @@ def main_calibrate(args: argparse.Namespace) -> int:
                 stations=(pb.stations.strain, p.station_stress / 1e6, y_fit / 1e6),
                 history=best.history, names=problem.names, units=[s.unit for s in specs],
                 analysis=info, title=f"{p.case['meta']['name']}: {Path(p.curve_path).name}")
+    if args.ensemble:
+        result["ensemble"] = {**problem.record(best.z), "noise_history": noise}
     first = result["curves"][0]
     result.update(loss_terms=first["loss_terms"], stations=first["stations"], run=first["run"])
     if prof is not None:

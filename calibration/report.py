@@ -87,8 +87,12 @@ def _combinations(specs, x: np.ndarray, Jz: np.ndarray, slope: np.ndarray,
 
 
 def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
-                level: float = 3.0) -> dict[str, Any]:
+                level: float = 3.0, absolute_sigma: bool = False) -> dict[str, Any]:
     """Intervals, flags and warnings at latent z from residuals r (M,) and dr/dz (M, P).
+
+    `absolute_sigma`: the residuals are already divided by their noise model's sigma (an
+    ensemble fit), so C_z = max(1, redchi) (J^T J)^-1 (inflated only where the fit is worse
+    than the noise model) instead of redchi (J^T J)^-1.
 
     Returns (JSON-ready): chi2, redchi, dof, n_residuals, level, condition_number, correlation
     (P, P), and per parameter (lists in spec order) value, std (user units or None), interval
@@ -104,7 +108,8 @@ def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
     m = int(np.count_nonzero(np.any(Jz != 0, axis=1) | (np.asarray(r) != 0)))
     dof = max(m - p, 1)
     redchi = chi2 / dof
-    covz = redchi * np.linalg.pinv(Jz.T @ Jz, rcond=1e-15, hermitian=True)
+    scale = max(1.0, redchi) if absolute_sigma else redchi
+    covz = scale * np.linalg.pinv(Jz.T @ Jz, rcond=1e-15, hermitian=True)
     sd_z = np.sqrt(np.maximum(np.diag(covz), 0.0))
     corr = np.clip(covz / np.outer(np.where(sd_z > 0, sd_z, 1.0), np.where(sd_z > 0, sd_z, 1.0)),
                    -1.0, 1.0)
@@ -148,7 +153,8 @@ def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
             "at_bound": ["at bound" in f for f in flags], "flags": flags, "warnings": warnings,
             "chi2": chi2, "redchi": redchi, "dof": dof, "n_residuals": m,
             "condition_number": cond, "correlation": corr.tolist(),
-            "combinations": _combinations(specs, x, Jz, slope, redchi),
+            "covariance_scale": scale, "absolute_sigma": bool(absolute_sigma),
+            "combinations": _combinations(specs, x, Jz, slope, scale),
             "thresholds": {"corr_max": CORR_MAX, "cond_max": COND_MAX,
                            "at_bound_latent": AT_BOUND_Z, "weak_weight": WEAK_WEIGHT}}
 
@@ -170,6 +176,9 @@ def format_report(rep: dict[str, Any], start: np.ndarray, specs) -> str:
     lines.append(f"chi^2 {rep['chi2']:.4e}, reduced chi^2 {rep['redchi']:.4e} ({rep['dof']} "
                  f"degrees of freedom, {rep['n_residuals']} residuals); condition number "
                  f"{rep['condition_number']:.3g}")
+    if rep.get("absolute_sigma"):
+        lines.append(f"noise model: residuals in units of sigma; covariance x max(1, reduced "
+                     f"chi^2) = {rep['covariance_scale']:.4g}")
     lines.append("correlation:")
     short = [n[:10] for n in rep["names"]]
     lines.append(" " * 24 + "".join(f"{n:>11}" for n in short))
