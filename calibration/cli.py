@@ -239,8 +239,12 @@ def _refit(args, problem, z0, out: Path, k: int):
     """The fit continued from z0 on a refreshed noise model (state file of refresh k)."""
     from calibration import fit
 
+    def progress(i: int, info: dict) -> None:
+        print(f"  refit iteration {i}: loss {info['loss']:.4e}  values {info['values']}",
+              flush=True)
+
     best = fit.fit(problem, z0, method=args.method, iterations=args.iterations,
-                   learning_rate=args.learning_rate, resume=args.resume,
+                   learning_rate=args.learning_rate, resume=args.resume, callback=progress,
                    state_file=out / f"fit_state_noise{k + 1}.json")
     return best, [best]
 
@@ -258,7 +262,7 @@ def _profile(args, problem, z, rep, specs) -> dict | None:
           f"({iterations} LM iterations each)")
     return profiling.profile(problem, z, k, rep["chi2"], rep["dof"], level=rep["level"],
                              offsets=[sg * d for d in steps for sg in (-1, 1)],
-                             iterations=iterations)
+                             iterations=iterations, scale=rep["covariance_scale"])
 
 
 def profile_lines(prof: dict, unit: str) -> list[str]:
@@ -306,6 +310,8 @@ def main_calibrate(args: argparse.Namespace) -> int:
             args, parts, problem, best, lambda pb, z, k: _refit(args, pb, z, out, k))
     r, Jz, _, _ = problem.outputs_jacobian(best.z)
     rep = report.uncertainty(specs, best.z, r, Jz, absolute_sigma=bool(args.ensemble))
+    if args.ensemble:
+        ensemble_cli.check_intervals(problem, best.z, rep)
     prof = _profile(args, problem, best.z, rep, specs)
     info = analysis.analyse(problem, best.z)
     # one uncertainty everywhere: the report's (latent coordinate; NaN -> null where unbounded)

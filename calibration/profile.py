@@ -95,10 +95,13 @@ def _crossing(d: np.ndarray, delta: np.ndarray, level: float) -> float | None:
 
 def profile(problem, z_best: np.ndarray, index: int, chi2_min: float, dof: int, *,
             offsets: Sequence[float] = DEFAULT_OFFSETS, level: float = 3.0,
-            iterations: int = REFIT_ITERATIONS) -> dict[str, Any]:
+            iterations: int = REFIT_ITERATIONS, scale: float | None = None) -> dict[str, Any]:
     """Profile of parameter `index` around the optimum `z_best` (latent) of `problem`.
 
     chi2_min, dof: the optimum's chi^2 (sum of squared residuals) and degrees of freedom.
+    `scale`: s^2 of delta (default chi2_min / dof; residuals already in units of their noise
+    model's sigma: max(1, chi2_min / dof), the report's `covariance_scale`). A one-parameter
+    problem has nothing to refit: its profile is chi^2 itself on the grid.
     Returns (JSON-ready): name, the pinned parameter's values (user units), offsets
     (latent), chi2, delta (see the module doc), the others' refitted values, statuses, and
     interval ([lo, hi] in user units, None at an unbounded end), unbounded (bool), level.
@@ -106,15 +109,20 @@ def profile(problem, z_best: np.ndarray, index: int, chi2_min: float, dof: int, 
     from calibration import fit
 
     z_best = np.asarray(z_best, np.float64)
-    s2 = max(chi2_min / max(dof, 1), 1e-300)
+    s2 = max(chi2_min / max(dof, 1) if scale is None else scale, 1e-300)
     rows = []
     for d in sorted(float(o) for o in offsets):
         pinned = Pinned(problem, index, float(z_best[index] + d))
-        res = fit.fit(pinned, np.delete(z_best, index), method="lm", iterations=iterations)
-        z_full = pinned.full(res.z)
+        if z_best.size == 1:
+            z_full = pinned.full(np.zeros(0))
+            loss, others, status = float(np.sum(problem.residuals(z_full) ** 2)), [], "evaluated"
+        else:
+            res = fit.fit(pinned, np.delete(z_best, index), method="lm", iterations=iterations)
+            z_full = pinned.full(res.z)
+            loss, others, status = float(res.loss), res.values.tolist(), res.status
         rows.append({"offset": d, "value": float(problem.values(z_full)[index]),
-                     "chi2": float(res.loss), "delta": (float(res.loss) - chi2_min) / s2,
-                     "others": res.values.tolist(), "status": res.status})
+                     "chi2": loss, "delta": (loss - chi2_min) / s2, "others": others,
+                     "status": status})
     d = np.array([r["offset"] for r in rows])
     delta = np.array([r["delta"] for r in rows])
     ends = []
