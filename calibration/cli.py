@@ -11,6 +11,8 @@ The stations cover the whole curve (`--window full`, default) or end, with the r
 after the curve's main drop (`--window auto`, calibration/parts.py). `--joint
 'CASE.toml;CURVE.csv;SECTION.KEY=VALUE'` adds curves that share the fitted parameters (another
 loading rate, flaw angle or an intact twin), each with its own case and overrides.
+`--ensemble N` fits the mean over the rock seeds material.seed .. + N - 1 of a heterogeneous
+rock, weighted by the seed scatter (calibration/ensemble.py, docs/calibration.md).
 
 Prints and writes report.txt: the table (value, std or 'unbounded', 3-sigma interval, start,
 bounds, at-bound flag), chi^2 and reduced chi^2, the correlation matrix, the parameter

@@ -7,6 +7,8 @@ well scaled. With the loss read as chi^2 = |r|^2 of residuals of unknown common 
 z is  C_z = redchi (J^T J)^-1,  redchi = chi^2 / (M - P). A parameter's interval is the image of
 z_i +- level sqrt(C_z,ii) under the transform (asymmetric in physical units, always inside the
 bounds); its std is the delta-method value (dx/dz) sqrt(C_z,ii).
+In an ensemble fit the residuals are already in units of their noise model's sigma
+(calibration/ensemble.py): C_z = max(1, redchi) (J^T J)^-1 (`absolute_sigma=True`).
 
 A parameter's interval is reported as unbounded (None) with a warning when
 

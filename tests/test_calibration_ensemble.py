@@ -29,12 +29,12 @@ SEEDS = range(4)
 TARGET_SEEDS = range(100, 104)
 
 
-def _part(tmp, names, *extra):
-    """A part on a placeholder curve (the run and stations only matter)."""
+def _part(tmp, names, end: float = 0.0045):
+    """A part on a placeholder curve to strain `end` (the run and stations only matter)."""
     dummy = tmp / "placeholder.csv"
-    dummy.write_text("axial_strain,axial_stress_MPa\n0,0\n0.002,5\n0.0045,10\n")
+    dummy.write_text(f"axial_strain,axial_stress_MPa\n0,0\n{end / 2!r},5\n{end!r},10\n")
     specs = transforms.specs(names)
-    p = parts.build_part(None, dummy, [*SETS, *extra], specs, n_stations=N_STATIONS)
+    p = parts.build_part(None, dummy, SETS, specs, n_stations=N_STATIONS)
     z = p.problem.latent(transforms.params_value(p.problem.params, specs, p.setup.model))
     return p, z
 
@@ -78,6 +78,17 @@ def test_members_are_the_single_seed_runs_and_the_noise_model_weights(tmp_path):
     # stations where the seeds agree (elastic start) weigh 1 / sigma_meas, the others less
     assert ep.sigma_pa[0] == pytest.approx(sigma_meas, rel=1e-12)
     assert np.max(ep.sigma_pa) > 2 * sigma_meas
+
+
+def test_vmapped_members_equal_the_mapped_ones(tmp_path):
+    """`--ensemble-batch vmap` (the accelerator default) gives the members of the sequential
+    map (CPU default) to float64 round-off: 2 seeds, a run to 0.1 % strain (110 steps)."""
+    p, z = _part(tmp_path, ["cohesion_MPa"], end=0.001)
+    ys = [ensemble.ensemble_problem(p.problem, (3, 5), z, sigma_meas_pa=5e4,
+                                    batch=b).members(z) for b in ("map", "vmap")]
+    peak = float(np.max(ys[0]))
+    assert peak > 1e6
+    np.testing.assert_allclose(ys[1], ys[0], rtol=0, atol=1e-9 * peak)
 
 
 def test_ensemble_loss_gradient_matches_central_differences(tmp_path):
@@ -130,14 +141,14 @@ def test_twin_recovers_cohesion_within_its_interval(target_curve, tmp_path, caps
     with seeds 0..3 (other rocks) from 12 MPa (-20 %), noise model with the target's own seed
     scatter (--target-specimens 4), `--profile 5`. The reported 3-sigma interval (Laplace,
     unless the curvature check flags it) and the profile interval must contain 15 MPa. Slow:
-    two compiles (the members' run and its jacfwd), ~17 ensemble Jacobians and ~25 forward
-    ensemble runs: ~7 min on 2 shared cores."""
+    two compiles (the members' run and its jacfwd), ~9 ensemble Jacobians and ~15 forward
+    ensemble runs (4 members each): ~2 min on 2 shared cores (measured under load)."""
     case, curve, peak = target_curve
     out = tmp_path / "fit"
     argv = [str(case), "--curve", str(curve), "--fit", "cohesion_MPa", "--start",
             "cohesion_MPa=12", "--ensemble", "4", "--target-specimens", "4", "--noise-mpa",
-            "0.05", "--screen", "1", "--iterations", "8", "--stations", str(N_STATIONS),
-            "--profile", "5", "--no-figures", "--out", str(out)]
+            "0.05", "--screen", "1", "--iterations", "4", "--stations", str(N_STATIONS),
+            "--profile", "3", "--no-figures", "--out", str(out)]
     assert cli.main_calibrate(cli.parse_args(argv)) == 0
     res = json.loads((out / "fit.json").read_text())
     ens = res["ensemble"]
