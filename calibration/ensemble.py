@@ -225,6 +225,8 @@ class EnsembleProblem:
                 "s_seed_MPa": (self.s_seed_pa / 1e6).tolist(),
                 "sigma_MPa": (self.sigma_pa / 1e6).tolist(),
                 "member_stress_MPa": (self.members(z) / 1e6).tolist(),
+                "loss": "chi^2 = sum over the stations of ((mean - measured) / sigma)^2; the "
+                        "loss-term weights are not used",
                 "covariance": "absolute sigma x max(1, reduced chi^2)"}
 
 
