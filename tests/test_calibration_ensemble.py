@@ -82,9 +82,9 @@ def test_members_are_the_single_seed_runs_and_the_noise_model_weights(tmp_path):
 
 def test_vmapped_members_equal_the_mapped_ones(tmp_path):
     """`--ensemble-batch vmap` (the accelerator default) gives the members of the sequential
-    map (CPU default) to float64 round-off: 2 seeds, a run to 0.1 % strain (110 steps)."""
-    p, z = _part(tmp_path, ["cohesion_MPa"], end=0.001)
-    ys = [ensemble.ensemble_problem(p.problem, (3, 5), z, sigma_meas_pa=5e4,
+    map (CPU default) to float64 round-off (the map's compile is the other tests')."""
+    p, z = _part(tmp_path, ["cohesion_MPa"])
+    ys = [ensemble.ensemble_problem(p.problem, SEEDS, z, sigma_meas_pa=5e4,
                                     batch=b).members(z) for b in ("map", "vmap")]
     peak = float(np.max(ys[0]))
     assert peak > 1e6
