@@ -13,7 +13,7 @@ failed particle), kinetic energy / external work at the peak and its pre-peak ma
 After the table, per form: the rate exponent d ln(peak) / d ln(rate) between consecutive
 speeds and by least squares over the slowest four, the analytic exponent of the continuum
 tensile strength 3 / (m + 3), and the largest speed below which the kinetic energy stays under
-1 % of the external work before the peak.
+2 % of the external work before the peak (summary.json's `quasi_static`).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import time
 import numpy as np
 from heterogeneity import SMALL, _row
 
-KE_LIMIT = 0.01  # "inertia does not matter": kinetic energy < 1 % of the platens' work
+from rocksph_jax.report.metrics import QUASI_STATIC_KE_FRACTION as KE_LIMIT
 
 
 def _sets(dx_mm: float, speed: float, final_strain: float, extra: list[str]) -> list[str]:
