@@ -8,27 +8,18 @@ neighbours are not; intact particles within 3 dx of a failed one are left out of
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests._benchmarks import load
+
 DX_M = 1e-3
 MODEL = SimpleNamespace(h_m=1.3 * DX_M, dx_m=DX_M)
 STRESS_PA = 10e6  # axial stress scale of the default case near its peak
 
 
-def _convergence():
-    path = ROOT / "benchmarks" / "convergence.py"
-    spec = importlib.util.spec_from_file_location("convergence", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-C = _convergence()
+C = load("convergence")
 
 
 def _snap(syy: np.ndarray, failed: tuple[int, ...] = ()) -> dict:

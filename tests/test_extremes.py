@@ -9,22 +9,11 @@ Weibull m. The corners share one compiled chunk (Params change, Model does not).
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests._benchmarks import load
 
-
-def _extremes():
-    spec = importlib.util.spec_from_file_location("extremes", ROOT / "benchmarks" / "extremes.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-E = _extremes()
+E = load("extremes")
 BASE = [s if not s.startswith("specimen.dx_mm=") else "specimen.dx_mm=2" for s in E.BASE]
 C_L = 1660.3  # m/s, default rock
 

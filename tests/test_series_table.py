@@ -2,22 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests._benchmarks import load
 
-
-def _series():
-    spec = importlib.util.spec_from_file_location("series", ROOT / "benchmarks" / "series.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-S = _series()
+S = load("series")
 
 
 def _member(series, name, form, seed, peak, label="wing", coalesced=False):
