@@ -314,6 +314,11 @@ def main_calibrate(args: argparse.Namespace) -> int:
     rep = report.uncertainty(specs, best.z, r, Jz, absolute_sigma=bool(args.ensemble))
     if args.ensemble:
         ensemble_cli.check_intervals(problem, best.z, rep)
+    elif args.noise_mpa is not None:
+        from calibration import misfit
+
+        misfit.noise_check(rep, [(p.problem.curve(best.z)[0] - p.station_stress) / 1e6
+                                 for p in parts], args.noise_mpa, len(specs))
     prof = _profile(args, problem, best.z, rep, specs)
     info = analysis.analyse(problem, best.z)
     # one uncertainty everywhere: the report's (latent coordinate; NaN -> null where unbounded)

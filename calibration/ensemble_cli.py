@@ -21,8 +21,9 @@ def add_arguments(p) -> None:
                         "1 (heterogeneity 'weibull'), weighted by the noise model sigma^2 = "
                         "sigma_meas^2 + s_seed^2 / N (0: one run, default)")
     p.add_argument("--noise-mpa", type=float, default=None, metavar="SIGMA",
-                   help="with --ensemble: measurement noise sigma_meas (MPa; default 1 %% of "
-                        "the measured peak)")
+                   help="the measured curve's noise per point (MPa): the fit's misfit is tested "
+                        "against it (intervals unbounded when reduced chi^2 > 2); with "
+                        "--ensemble the noise model's sigma_meas (default 1 %% of the peak)")
     p.add_argument("--target-specimens", type=int, default=0, metavar="M",
                    help="with --ensemble: the measured curve is the mean of M specimens, each "
                         "one draw of the rock: adds s_seed^2 / M (0: none, default)")
@@ -81,8 +82,9 @@ def refresh(args, parts: list, pb, best, refit) -> tuple[list, Any, Any, list]:
 
 def check_unused(args) -> None:
     """The ensemble options without `--ensemble`: one line naming the option."""
-    for opt, val, default in (("--noise-mpa", args.noise_mpa, None),
-                              ("--target-specimens", args.target_specimens, 0)):
+    if args.noise_mpa is not None and not args.noise_mpa > 0:
+        raise ValueError(f"--noise-mpa = {args.noise_mpa} is out of range: allowed > 0 (MPa)")
+    for opt, val, default in (("--target-specimens", args.target_specimens, 0),):
         if val != default:
             raise ValueError(f"{opt} = {val} without --ensemble: allowed only with --ensemble N "
                              "(N >= 2)")

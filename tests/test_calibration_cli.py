@@ -156,3 +156,17 @@ def test_profile_of_the_worst_parameter_in_fit_json(tmp_path, capsys, monkeypatc
     assert "warning: the fitted parameters make an invalid case" in printed
     with pytest.raises(ValueError, match="--profile = 6 is out of range"):
         cli.main_calibrate(cli.parse_args(_argv(out, "--profile", "6")))
+
+
+def test_cli_reports_a_fit_short_of_the_noise(tmp_path, capsys):
+    """`--noise-mpa` (calibration/misfit.py): zero iterations from a cohesion 20 % low, so the
+    misfit is far above 0.05 MPa: the report warns and every interval is unbounded."""
+    out = tmp_path / "fit"
+    args = cli.parse_args(_argv(out, "--iterations", "0", "--screen", "1", "--noise-mpa", "0.05",
+                                "--start", "cohesion_MPa=12", "--no-figures"))
+    assert cli.main_calibrate(args) == 0
+    res = json.loads((out / "fit.json").read_text())
+    m = res["report"]["misfit"]
+    assert not m["consistent"] and m["rms_misfit_MPa"] > 0.5
+    assert res["interval_3sigma"] == dict.fromkeys(make_synthetic.TRUTH)
+    assert "local minimum" in capsys.readouterr().out

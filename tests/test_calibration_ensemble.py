@@ -131,8 +131,10 @@ def test_ensemble_refused_for_homogeneous_rock_and_bad_options(target_curve, tmp
                                            'material.heterogeneity="none"']))
     with pytest.raises(ValueError, match="--ensemble = 1 is out of range"):
         cli.main_calibrate(cli.parse_args([*base, "--ensemble", "1"]))
-    with pytest.raises(ValueError, match="--noise-mpa = 0.1 without --ensemble"):
-        cli.main_calibrate(cli.parse_args([*base, "--noise-mpa", "0.1"]))
+    with pytest.raises(ValueError, match="--target-specimens = 2 without --ensemble"):
+        cli.main_calibrate(cli.parse_args([*base, "--target-specimens", "2"]))
+    with pytest.raises(ValueError, match="--noise-mpa = 0.0 is out of range: allowed > 0"):
+        cli.main_calibrate(cli.parse_args([*base, "--noise-mpa", "0"]))
 
 
 @pytest.mark.slow
