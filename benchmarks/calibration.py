@@ -9,7 +9,9 @@ tensile_strength_MPa and weibull_m from each start (every parameter moved by a r
 1 +- U(0.2, 0.3), random sign, seeded). Printed per start: the relative error of each parameter,
 status, iterations, wall time and whether every reported 3-sigma interval covers the truth
 (an 'unbounded' interval covers trivially and is counted apart). The target carries Gaussian
-stress noise of --noise-mpa (default 0.1 MPa, seeded), so that the intervals mean something.
+stress noise of --noise-mpa (default 0.1 MPa, seeded), so that the intervals mean something;
+the same noise is stated to calibrate (`--noise-mpa`, its misfit test: a fit whose misfit
+exceeds the noise reports its intervals unbounded), unless --no-stated-noise.
 Scenes:
 
 * tiny: the 126-particle 10 x 20 mm scene of calibration/make_synthetic.py (0.8 % strain);
@@ -73,7 +75,7 @@ def noisy_curve(clean: Path, out: Path, noise_mpa: float, seed: int = 0) -> Path
 
 
 def run_scene(scene: str, n_starts: int, work: Path, extra: list[str],
-              noise_mpa: float = 0.0) -> list[dict]:
+              noise_mpa: float = 0.0, stated_noise: bool = True) -> list[dict]:
     from calibration import make_synthetic
     from rocksph_jax import cli as rocksph_cli
 
@@ -96,9 +98,10 @@ def run_scene(scene: str, n_starts: int, work: Path, extra: list[str],
             truth = json.loads((probe / "fit.json").read_text())["start"]
         starts = [a for n, fi in zip(NAMES, f, strict=True)
                   for a in ("--start", f"{n}={float(truth[n] * fi)!r}")]
+        stated = ["--noise-mpa", repr(noise_mpa)] if noise_mpa > 0 and stated_noise else []
         t0 = time.perf_counter()
         rocksph_cli.main(["calibrate", str(make_synthetic.EXAMPLE), "--curve", str(curve),
-                          "--fit", ",".join(NAMES), *starts,
+                          "--fit", ",".join(NAMES), *starts, *stated,
                           "--no-figures", "--out", str(out), *_sets_argv(sets), *extra])
         wall = time.perf_counter() - t0
         res = json.loads((out / "fit.json").read_text())
@@ -109,6 +112,7 @@ def run_scene(scene: str, n_starts: int, work: Path, extra: list[str],
                      "status": res["status"], "iterations": res["iterations"],
                      "wall_s": wall, "covered": all(cover),
                      "unbounded": [n for n in NAMES if iv[n] is None],
+                     "misfit_flagged": res["report"].get("misfit", {}).get("consistent") is False,
                      "particles": res["run"]["particles"], "n_steps": res["run"]["n_steps"]})
         print(_row(rows[-1]), flush=True)
     return rows
@@ -118,7 +122,8 @@ def _row(r: dict) -> str:
     e = "  ".join(f"{100 * r['rel_error'][n]:+7.2f}" for n in NAMES)
     return (f"{r['scene']:<6}{r['start']:>3}  {e}  {r['status']:<16}{r['iterations']:>4}"
             f"{r['wall_s']:>9.0f}  {'yes' if r['covered'] else 'NO':<4}"
-            f"{','.join(u[:8] for u in r['unbounded']) or '-'}")
+            f"{','.join(u[:8] for u in r['unbounded']) or '-'}"
+            f"{'  (misfit > noise)' if r.get('misfit_flagged') else ''}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -131,6 +136,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise-mpa", type=float, default=0.1,
                     help="Gaussian stress noise of the target (MPa; 0: the noise-free twin, "
                          "whose intervals are ~0 wide)")
+    ap.add_argument("--no-stated-noise", action="store_true",
+                    help="do not pass the target's noise to calibrate as --noise-mpa (the "
+                         "misfit test; by default it is passed, as a lab states its noise)")
     ap.add_argument("--calibrate-args", default="",
                     help="extra `rocksph calibrate` options (default: none, the CLI defaults)")
     args = ap.parse_args(argv)
@@ -143,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
           + "  (error %)  status        iters  wall_s  3-sigma covers / unbounded")
     rows = []
     for s in scenes:
-        rows += run_scene(s, n, Path(args.work), args.calibrate_args.split(), args.noise_mpa)
+        rows += run_scene(s, n, Path(args.work), args.calibrate_args.split(), args.noise_mpa,
+                          not args.no_stated_noise)
     for s in scenes:
         sub = [r for r in rows if r["scene"] == s]
         ok = sum(all(abs(r["rel_error"][k]) < 0.05 for k in NAMES[:3]) for r in sub)
