@@ -186,8 +186,9 @@ def from_latent_np(spec_list: Sequence[ParamSpec], z: np.ndarray) -> np.ndarray:
     """Host twin of `from_latent` in float64 numpy (exact digits whatever jax's precision)."""
     out = []
     for s, zi in zip(spec_list, np.asarray(z, np.float64), strict=True):
-        if s.kind == "sigmoid":
-            out.append(s.lo + (s.hi - s.lo) / (1.0 + math.exp(-zi)))
+        if s.kind == "sigmoid":  # the stable form: exp of a non-positive number only
+            e = math.exp(-abs(zi))
+            out.append(s.lo + (s.hi - s.lo) * (1.0 / (1.0 + e) if zi >= 0 else e / (1.0 + e)))
         elif s.kind == "softplus":
             out.append(s.lo + s.scale * float(np.logaddexp(0.0, zi)))
         else:

@@ -150,6 +150,11 @@ def test_transforms_round_trip_and_bounds():
     small = transforms.from_latent_np(sp, np.full(len(sp), -40.0))
     for s, hi, lo in zip(sp, big, small, strict=True):
         assert s.lo <= lo < hi <= s.hi
+    # far ends (a Laplace interval of a flat direction reaches |z| ~ 1e3): no overflow, the bounds
+    far = transforms.from_latent_np(sp, np.full(len(sp), -1e3))
+    for s, v in zip(sp, far, strict=True):
+        if s.kind == "sigmoid":
+            assert v == s.lo and transforms.from_latent_np([s], [1e3])[0] == s.hi
     # softplus and identity kinds
     soft = transforms.ParamSpec("a", "cohesion_pa", "material", "MPa", 1e6, 0.0, np.inf,
                                 "softplus", 10.0)
