@@ -22,7 +22,7 @@ def add_arguments(p) -> None:
                         "sigma_meas^2 + s_seed^2 / N (0: one run, default)")
     p.add_argument("--noise-mpa", type=float, default=None, metavar="SIGMA",
                    help="the measured curve's noise per point (MPa): the fit's misfit is tested "
-                        "against it (intervals unbounded when reduced chi^2 > 2); with "
+                        "against it (intervals unbounded when reduced chi^2 > 1.5); with "
                         "--ensemble the noise model's sigma_meas (default 1 %% of the peak)")
     p.add_argument("--target-specimens", type=int, default=0, metavar="M",
                    help="with --ensemble: the measured curve is the mean of M specimens, each "

@@ -10,8 +10,11 @@ residuals r_i (MPa, fitted minus measured) and a stated noise sigma (MPa, per po
 and chi2 / dof ~ 1 +- sqrt(2 / dof) at the global minimum of a model that can follow the
 curve. Above REDCHI_MAX the fit did not reach the curve's noise level: a local minimum or a
 model that cannot follow this curve. The report then says so and reports every interval
-unbounded (flag "misfit > noise"). REDCHI_MAX = 2 is exceeded by chance with probability
-~1e-3 at 28 degrees of freedom (32 stations, 4 parameters).
+unbounded (flag "misfit > noise"). REDCHI_MAX = 1.5 is exceeded by chance with probability
+0.04 at 28 degrees of freedom (32 stations, 4 parameters), less where the stations' noise is
+below the stated one (stations interpolated between noisy points). It was lowered from 2 after
+two local minima of the tiny twin (benchmarks/calibration.py) ended at 1.67 and 1.88 with
+intervals that excluded the truth.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import numpy as np
 
 __all__ = ["REDCHI_MAX", "noise_check"]
 
-REDCHI_MAX = 2.0
+REDCHI_MAX = 1.5
 
 
 def noise_check(rep: dict[str, Any], residuals_mpa: Sequence[np.ndarray], noise_mpa: float,

@@ -18,11 +18,12 @@ def _rep(n: int = 4) -> dict:
 
 def test_noise_level_misfit_keeps_the_intervals():
     rng = np.random.default_rng(3)
-    r = 0.1 * rng.standard_normal(32)  # residuals at the stated noise: chi^2 / dof ~ 1
+    z = rng.standard_normal(32)
+    r = 0.1 * z * np.sqrt(28 / np.sum(z**2))  # residuals at the stated noise: chi^2 / dof = 1
     rep = _rep()
     out = misfit.noise_check(rep, [r], 0.1, 4)
     assert out["dof"] == 28 and out["consistent"]
-    assert out["redchi"] == pytest.approx(np.sum((r / 0.1) ** 2) / 28)
+    assert out["redchi"] == pytest.approx(1.0, rel=1e-12)
     assert rep["interval"][0] == [0.0, 1.0] and not rep["warnings"]
 
 
