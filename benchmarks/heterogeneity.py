@@ -31,9 +31,20 @@ def _sets(dx_mm: float, small: bool, extra: list[str]) -> list[str]:
             *(SMALL if small else []), *extra]
 
 
-def _row(dx_mm, kind, log10_k, results, wall_s) -> dict:
+def crack_init_mpa(result) -> float:
+    """Crack initiation stress (MPa) of a `run.batch` member: the curve's stress at the end of
+    the first chunk with a failed particle; NaN if nothing failed."""
     from rocksph_jax.report.metrics import curve_summary
 
+    if result.first_failure_steps is None:
+        return float("nan")
+    c = result.curve
+    t = result.first_failure_steps[1] * float(result.params.dt_s)
+    e0 = float(np.interp(t, c["time_s"], c["axial_strain"]))
+    return curve_summary(c, damage_onset_strain=e0)["crack_initiation_stress_MPa"]
+
+
+def _row(dx_mm, kind, log10_k, results, wall_s) -> dict:
     peaks, strains, inits = [], [], []
     for r in results:
         c = r.curve
@@ -41,9 +52,7 @@ def _row(dx_mm, kind, log10_k, results, wall_s) -> dict:
         peaks.append(float(c["axial_stress_MPa"][k]))
         strains.append(float(c["axial_strain"][k]))
         if r.first_failure_steps is not None:
-            t = r.first_failure_steps[1] * float(r.params.dt_s)
-            e0 = float(np.interp(t, c["time_s"], c["axial_strain"]))
-            inits.append(curve_summary(c, damage_onset_strain=e0)["crack_initiation_stress_MPa"])
+            inits.append(crack_init_mpa(r))
     p = np.asarray(peaks)
     return {
         "dx_mm": dx_mm, "kind": kind, "log10_k": log10_k, "n": len(p),

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from heterogeneity import crack_init_mpa
 
 ROOT = Path(__file__).resolve().parents[1]
 FORMS = {"none": (29.0, ['material.heterogeneity="none"']),
@@ -54,16 +55,11 @@ def cases(quick: bool) -> list[tuple[str, str, Path | None, list[str]]]:
 
 def _member(series, name, form, seed, setup, r) -> dict:
     from rocksph_jax.report.cracks import crack_pattern, slots_from_flaws
-    from rocksph_jax.report.metrics import curve_summary
 
     c = r.curve
     s = np.asarray(c["axial_stress_MPa"], float)
     k = int(np.argmax(s))
-    init = float("nan")
-    if r.first_failure_steps is not None:
-        t = r.first_failure_steps[1] * float(r.params.dt_s)
-        e0 = float(np.interp(t, c["time_s"], c["axial_strain"]))
-        init = curve_summary(c, damage_onset_strain=e0)["crack_initiation_stress_MPa"]
+    init = crack_init_mpa(r)
     sp = setup.specimen
     x0, slots = np.asarray(r.state.X0), slots_from_flaws(sp.flaws)
     e_fail, mode_fail = _at_failure(r, s, k)

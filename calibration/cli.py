@@ -214,15 +214,21 @@ def _build(args: argparse.Namespace, specs, starts):
     return out
 
 
-def _run_fit(args, problem, z0, out: Path, names):
-    from calibration import fit
+def _fit_kwargs(args, names, label: str = "iteration") -> dict[str, Any]:
+    """The options of `fit.fit` from the command line, with a progress line per iteration."""
 
     def progress(i: int, info: dict) -> None:
         vals = ", ".join(f"{n}={v:.5g}" for n, v in zip(names, info["values"], strict=True))
-        print(f"  iteration {i}: loss {info['loss']:.4e}  {vals}", flush=True)
+        print(f"  {label} {i}: loss {info['loss']:.4e}  {vals}", flush=True)
 
-    kw = dict(method=args.method, iterations=args.iterations,
-              learning_rate=args.learning_rate, resume=args.resume, callback=progress)
+    return dict(method=args.method, iterations=args.iterations,
+                learning_rate=args.learning_rate, resume=args.resume, callback=progress)
+
+
+def _run_fit(args, problem, z0, out: Path, names):
+    from calibration import fit
+
+    kw = _fit_kwargs(args, names)
     if args.screen > 1 and not (args.resume and (out / "fit_state.json").exists()):
         cands = fit.random_starts(z0, args.screen, args.spread, args.seed + 1000)
         losses = [float(np.sum(problem.residuals(c) ** 2)) for c in cands]
@@ -241,13 +247,8 @@ def _refit(args, problem, z0, out: Path, k: int):
     """The fit continued from z0 on a refreshed noise model (state file of refresh k)."""
     from calibration import fit
 
-    def progress(i: int, info: dict) -> None:
-        print(f"  refit iteration {i}: loss {info['loss']:.4e}  values {info['values']}",
-              flush=True)
-
-    best = fit.fit(problem, z0, method=args.method, iterations=args.iterations,
-                   learning_rate=args.learning_rate, resume=args.resume, callback=progress,
-                   state_file=out / f"fit_state_noise{k + 1}.json")
+    best = fit.fit(problem, z0, state_file=out / f"fit_state_noise{k + 1}.json",
+                   **_fit_kwargs(args, problem.names, "refit iteration"))
     return best, [best]
 
 
@@ -314,11 +315,12 @@ def main_calibrate(args: argparse.Namespace) -> int:
     rep = report.uncertainty(specs, best.z, r, Jz, absolute_sigma=bool(args.ensemble))
     if args.ensemble:
         ensemble_cli.check_intervals(problem, best.z, rep)
-    elif args.noise_mpa is not None:
+    fits = [p.problem.curve(best.z) for p in parts]  # (stations, record strain, stress) each
+    if not args.ensemble and args.noise_mpa is not None:
         from calibration import misfit
 
-        misfit.noise_check(rep, [(p.problem.curve(best.z)[0] - p.station_stress) / 1e6
-                                 for p in parts], args.noise_mpa, len(specs))
+        misfit.noise_check(rep, [(y - p.station_stress) / 1e6 for (y, _, _), p in zip(
+            fits, parts, strict=True)], args.noise_mpa, len(specs))
     prof = _profile(args, problem, best.z, rep, specs)
     info = analysis.analyse(problem, best.z)
     # one uncertainty everywhere: the report's (latent coordinate; NaN -> null where unbounded)
@@ -355,9 +357,8 @@ def main_calibrate(args: argparse.Namespace) -> int:
         "strain_unit": args.strain_unit, "resolved_case": case,
     }
     files = [out / "fit.json"]
-    for k, p in enumerate(parts):
+    for k, (p, (y_fit, e_fit, s_fit)) in enumerate(zip(parts, fits, strict=True)):
         pb = p.problem
-        y_fit, e_fit, s_fit = pb.curve(best.z)
         fitted = report.fitted_case(p.case, specs, best.values, pb.params_at(best.z))
         toml = out / ("fitted_case.toml" if k == 0 else f"fitted_case_{k}.toml")
         try:

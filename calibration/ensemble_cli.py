@@ -102,6 +102,8 @@ def check_intervals(problem, z, rep: dict[str, Any]) -> None:
     the loss, and the interval far too narrow. Where the rise is below CURVATURE_FRACTION x
     level^2 at either end, the parameter is flagged and reported unbounded (in place, `rep`).
     """
+    from calibration import report
+
     z = np.asarray(z, np.float64)
     level2, scale = rep["level"] ** 2, rep["covariance_scale"]
     rep["interval_check"] = {}
@@ -117,8 +119,7 @@ def check_intervals(problem, z, rep: dict[str, Any]) -> None:
         rep["interval_check"][name] = {"interval": iv, "delta_chi2": rises,
                                        "expected_at_least": level2}
         if min(rises) < CURVATURE_FRACTION * level2:
-            rep["flags"][i].append("interval too narrow")
-            rep["std"][i], rep["interval"][i] = None, None
+            report.unbound(rep, i, "interval too narrow")
             rep["warnings"].append(
                 f"{name}: chi^2 rises by only {min(rises):.3g} (expected >= {level2:g}) at an "
                 f"end of its {rep['level']:g}-sigma Laplace interval [{iv[0]:.5g}, {iv[1]:.5g}]: "

@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from calibration import report
+
 __all__ = ["REDCHI_MAX", "noise_check"]
 
 REDCHI_MAX = 1.5
@@ -49,6 +51,5 @@ def noise_check(rep: dict[str, Any], residuals_mpa: Sequence[np.ndarray], noise_
             "is reported unbounded (they would describe this basin only); try --screen 8 or "
             "--multi-start 4")
         for i in range(len(rep["std"])):
-            rep["std"][i], rep["interval"][i] = None, None
-            rep["flags"][i].append("misfit > noise")
+            report.unbound(rep, i, "misfit > noise")
     return out

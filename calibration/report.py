@@ -35,8 +35,8 @@ import numpy as np
 
 from calibration import transforms
 
-__all__ = ["CORR_MAX", "COND_MAX", "AT_BOUND_Z", "WEAK_WEIGHT", "uncertainty", "format_report",
-           "log_coordinate"]
+__all__ = ["CORR_MAX", "COND_MAX", "AT_BOUND_Z", "WEAK_WEIGHT", "uncertainty", "unbound",
+           "format_report", "log_coordinate"]
 
 CORR_MAX = 0.99
 COND_MAX = 1e3
@@ -159,6 +159,13 @@ def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
             "combinations": _combinations(specs, x, Jz, slope, scale),
             "thresholds": {"corr_max": CORR_MAX, "cond_max": COND_MAX,
                            "at_bound_latent": AT_BOUND_Z, "weak_weight": WEAK_WEIGHT}}
+
+
+def unbound(rep: dict[str, Any], i: int, flag: str) -> None:
+    """Report parameter i of `uncertainty`'s dict `rep` unbounded after the fact (in place):
+    std and interval None, `flag` added to its flags (a check that needs more than J)."""
+    rep["flags"][i].append(flag)
+    rep["std"][i], rep["interval"][i] = None, None
 
 
 def format_report(rep: dict[str, Any], start: np.ndarray, specs) -> str:
