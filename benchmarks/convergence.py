@@ -4,6 +4,9 @@
     python benchmarks/convergence.py           # CFL 0.45 / 0.3 / 0.15 / 0.075 x dx 2 / 1 / 0.5 mm
                                                # x flaws at 45 (default), 0 and 60 deg
     python benchmarks/convergence.py --json    # one JSON list of rows
+    python benchmarks/convergence.py --dx 0.5 --cfl 0.3,0.15 --angles 45 --rows rows.jsonl
+                                               # a part of the full grid; rows appended to
+                                               # rows.jsonl, and runs already there skipped
 
 Per run (the default case otherwise, final strain 0.5 %, past the peak of these cases): the peak
 stress and the strain at the peak, the crack-initiation stress (axial stress when the first
@@ -29,12 +32,21 @@ import numpy as np
 BASE = ["loading.final_strain=0.005"]
 
 
-def grid(quick: bool) -> list[tuple[float, float, float]]:
-    """(dx_mm, cfl, flaw angle deg) of every run."""
+FULL_DX_MM = (2.0, 1.0, 0.5)
+FULL_CFL = (0.45, 0.3, 0.15, 0.075)
+FULL_ANGLES_DEG = (45.0, 0.0, 60.0)
+
+
+def grid(quick: bool, dx_mm=None, cfl=None, angles_deg=None) -> list[tuple[float, float, float]]:
+    """(dx_mm, cfl, flaw angle deg) of every run; dx_mm / cfl / angles_deg narrow the full grid."""
     if quick:
         return [(2.0, c, 45.0) for c in (0.45, 0.3, 0.15)]
-    return [(d, c, a) for a in (45.0, 0.0, 60.0) for d in (2.0, 1.0, 0.5)
-            for c in (0.45, 0.3, 0.15, 0.075)]
+    return [(d, c, a) for a in (angles_deg or FULL_ANGLES_DEG) for d in (dx_mm or FULL_DX_MM)
+            for c in (cfl or FULL_CFL)]
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    return tuple(float(v) for v in text.split(","))
 
 
 def _kernel_w(q: np.ndarray) -> np.ndarray:
@@ -119,15 +131,36 @@ def _print(rows: list[dict]) -> None:
               f"{r['noise_rms_end_MPa']:>6.2f} {r['isolated_failed_end']:>5d} {r['wall_s']:>7.1f}")
 
 
+def _read_rows(path: str | None, sets: list[str]) -> dict:
+    """Rows of an earlier --rows file with the same --set list, keyed by (dx, CFL, angle)."""
+    import os
+
+    if not path or not os.path.exists(path):
+        return {}
+    with open(path) as f:
+        rows = [json.loads(line) for line in f if line.strip()]
+    return {(r["dx_mm"], r["cfl"], r["flaw_deg"]): r for r in rows if r.get("sets") == sets}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--set", action="append", default=[], dest="sets")
+    ap.add_argument("--dx", type=_floats, help="dx values (mm), comma-separated (full grid)")
+    ap.add_argument("--cfl", type=_floats, help="CFL values, comma-separated (full grid)")
+    ap.add_argument("--angles", type=_floats, help="flaw angles (deg), comma-separated")
+    ap.add_argument("--rows", help="JSON-lines file: rows appended as they finish; runs "
+                    "already in it (same dx, CFL, angle and --set) are read, not rerun")
     args = ap.parse_args(argv)
+    done = _read_rows(args.rows, args.sets)
     rows = []
-    for dx, cfl, ang in grid(args.quick):
-        rows.append(run_one(dx, cfl, ang, args.sets))
+    for dx, cfl, ang in grid(args.quick, args.dx, args.cfl, args.angles):
+        row = done.get((dx, cfl, ang)) or run_one(dx, cfl, ang, args.sets)
+        if (dx, cfl, ang) not in done and args.rows:
+            with open(args.rows, "a") as f:
+                f.write(json.dumps({**row, "sets": args.sets}) + "\n")
+        rows.append(row)
         if not args.json:
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     if args.json:

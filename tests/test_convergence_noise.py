@@ -54,3 +54,25 @@ def test_isolated_failed_particles_are_counted_and_their_region_left_out():
     rms, isolated = C._noise(MODEL, _snap(syy, failed=(lone, *pair)), block=128)
     assert isolated == 1
     assert rms < 1e-9 * STRESS_PA / 1e6
+
+
+def test_grid_narrowed_and_rows_file_resumed(tmp_path, monkeypatch):
+    """--dx/--cfl/--angles pick a part of the full grid; a --rows file is read, not rerun."""
+    assert len(C.grid(False)) == 36
+    assert C.grid(False, (0.5,), (0.3, 0.15), (45.0,)) == [(0.5, 0.3, 45.0), (0.5, 0.15, 45.0)]
+    calls = []
+
+    def fake_run(dx, cfl, ang, sets):
+        calls.append((dx, cfl, ang))
+        return {"flaw_deg": ang, "dx_mm": dx, "cfl": cfl, "peak_MPa": 10.0 * dx}
+
+    monkeypatch.setattr(C, "run_one", fake_run)
+    monkeypatch.setattr(C, "_print", lambda rows: None)
+    rows = tmp_path / "rows.jsonl"
+    argv = ["--dx", "2,1", "--cfl", "0.3", "--angles", "45", "--rows", str(rows), "--json"]
+    assert C.main(argv) == 0
+    assert calls == [(2.0, 0.3, 45.0), (1.0, 0.3, 45.0)]
+    assert C.main([*argv[:1], "2,1,0.5", *argv[2:]]) == 0  # only dx 0.5 is new
+    assert calls[2:] == [(0.5, 0.3, 45.0)]
+    assert C.main([*argv, "--set", "numerics.xsph_eps=0"]) == 0  # other --set: rerun
+    assert len(calls) == 5 and len(rows.read_text().splitlines()) == 5
