@@ -10,7 +10,7 @@
 
 Per run (the default case otherwise, final strain 0.5 %, past the peak of these cases): the peak
 stress and the strain at the peak, the crack-initiation stress (axial stress when the first
-particle fails in tension, resolved to 5 records), the stress at 1.5 x the peak strain, the
+particle fails in tension, resolved to one record), the stress at 1.5 x the peak strain, the
 tensile- and shear-failed particle counts at the end, a stress-noise measure and the wall time
 (compile included; a number measured while other work runs is contaminated). Noise: at the last
 state before the peak, the RMS of sigma_yy minus its kernel-weighted local mean over the intact
@@ -83,6 +83,13 @@ def _noise(model, snap: dict, block: int = 2048) -> tuple[float, int]:
     return rms, isolated
 
 
+def _crack_init_mpa(curve: dict) -> float | None:
+    """Axial stress (MPa) at the first record with a tensile-failed particle (fail mode 1,
+    D >= 0.5 first), to one record interval; None if none failed in tension."""
+    hit = np.nonzero(np.nan_to_num(curve["tensile_failed"]) > 0)[0]
+    return float(curve["axial_stress_MPa"][hit[0]]) if hit.size else None
+
+
 def run_one(dx_mm: float, cfl: float, angle_deg: float, sets: list[str]) -> dict:
     from rocksph_jax import build, initial_state, load_case, record_to_curve, run_chunked
 
@@ -98,7 +105,6 @@ def run_one(dx_mm: float, cfl: float, angle_deg: float, sets: list[str]) -> dict
     sy, e, t = c["axial_stress_MPa"], c["axial_strain"], c["time_s"]
     k = int(np.argmax(sy))
     snaps = out.snapshots
-    first = next((sn for sn in snaps if np.any(sn["fail_mode"] == 1)), None)
     pre = [sn for sn in snaps if sn["time_s"] <= t[k]] or snaps[:1]
     rms, isolated = _noise(s.model, pre[-1])
     rms_end, isolated_end = _noise(s.model, snaps[-1])
@@ -107,7 +113,7 @@ def run_one(dx_mm: float, cfl: float, angle_deg: float, sets: list[str]) -> dict
     return {
         "flaw_deg": angle_deg, "dx_mm": dx_mm, "cfl": cfl, "dt_s": float(s.params.dt_s),
         "steps": s.n_steps, "peak_MPa": float(sy[k]), "peak_strain": float(e[k]),
-        "crack_init_MPa": float(np.interp(first["time_s"], t, sy)) if first else None,
+        "crack_init_MPa": _crack_init_mpa(c),
         "stress_1p5_MPa": float(np.interp(e15, e, sy)) if e15 <= e[-1] else None,
         "n_tensile": int(np.sum(fm == 1)), "n_shear": int(np.sum(fm == 2)),
         "noise_rms_MPa": rms, "isolated_failed": isolated,

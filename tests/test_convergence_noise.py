@@ -76,3 +76,10 @@ def test_grid_narrowed_and_rows_file_resumed(tmp_path, monkeypatch):
     assert calls[2:] == [(0.5, 0.3, 45.0)]
     assert C.main([*argv, "--set", "numerics.xsph_eps=0"]) == 0  # other --set: rerun
     assert len(calls) == 5 and len(rows.read_text().splitlines()) == 5
+
+
+def test_crack_init_is_the_first_record_with_a_tensile_failure():
+    curve = {"axial_stress_MPa": np.array([0.0, 2.0, 4.0, 6.0]),
+             "tensile_failed": np.array([np.nan, 0.0, 3.0, 5.0])}
+    assert C._crack_init_mpa(curve) == 4.0
+    assert C._crack_init_mpa({**curve, "tensile_failed": np.zeros(4)}) is None
