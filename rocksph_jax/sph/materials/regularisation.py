@@ -21,15 +21,15 @@ gradient. n is fixed by (n + 1) h^2 = l_c^2:
     n = max(0, round(l_c^2 / h^2 - 1)),     eps_drive = S^n[(1 - D) eps_+] / (1 - D)
 
 so the averaging length is l_c wherever h <= l_c; where the kernel is already wider (coarse dx)
-no pass is made and the local law runs unchanged. l_c = 0.9 mm: no pass at dx 1 and 2 mm, 1 at
-dx 0.5 mm, 7 at dx 0.25 mm. The carried strain, not the matrix strain, is averaged because a
+no pass is made and the local law runs unchanged. With h = 1.3 dx, l_c = 1.84 mm gives 1 pass
+at dx 1 mm and 7 at dx 0.5 mm (none at dx 2 mm); l_c = 0.9 mm none at dx 1 mm, 1 at 0.5 mm. The carried strain, not the matrix strain, is averaged because a
 failed particle's matrix strain grows without bound as its crack opens and would push its
 intact neighbours to fail (the crack would spread); a particle with D = 1 adds nothing.
 
 The damage update itself (eq. 24 and its explicit step) is unchanged: only its strain argument
 is averaged. l_c = 0 (`model.damage_length_mm = 0`, the default) is the paper's local form.
-Measurements and limits (l_c must stay below the flaw-tip radius): docs/failure.md and
-docs/convergence.md.
+Measurements, and what l_c above the flaw-tip radius does to crack initiation: docs/failure.md
+and docs/convergence.md.
 
 Shapes: N particles, K neighbour slots; idx, w (N, K) with w = 0 on padded slots; scalars (N,).
 """
