@@ -1,7 +1,11 @@
-"""Joint two-rate twin from the CLI: two curves of the tiny scene (platen 2 m/s and 1 m/s) made
-by `rocksph run`, calibrated together with `rocksph calibrate --joint`. One rate sees only the
-tensile strength at that rate (log10 k and m correlated ~ +1); the strength's rate dependence
-sigma_t ~ rate^(3/(m+3)) separates m when two rates are fitted together."""
+"""Joint two-rate twin from the CLI: two curves of the tiny scene (platen 1 m/s and 0.1 m/s,
+axial strain rates 50 /s and 5 /s) made by `rocksph run`, calibrated together with `rocksph
+calibrate --joint`. One rate sees only the tensile strength at that rate (log10 k and m
+correlated ~ +1); the strength's rate dependence sigma_t ~ rate^(3/(m+3)) separates m when two
+rates a factor 10 apart are fitted together. At 2 and 1 m/s (the earlier pair) the peak does not
+see the tensile strength (shear and inertia set it) and m is not recovered (docs/calibration.md,
+"Joint fits")."""
+
 
 from __future__ import annotations
 
@@ -14,10 +18,12 @@ from rocksph_jax import cli as rocksph_cli
 from rocksph_jax.sph.materials import crack_speed
 from tests._materials_helpers import rock
 
-SLOW = "loading.platen_speed_m_s=1.0"
-START_M = 8.1  # 10 % off; from 20 % off (7.2) LM ended at m = 8.56 (-4.9 %, ftol): the joint
-# valley is rough (docs/calibration.md)
-RATE_1_S = 2.0 / 0.02  # the first curve's axial strain rate: platen 2 m/s, 20 mm high
+FAST = "loading.platen_speed_m_s=1.0"
+SLOW = "loading.platen_speed_m_s=0.1"
+START_M = 8.1  # 10 % off; from 20 % off (7.2) LM stalled at m = 8.38 (-6.9 %): the slow curve's
+# loss is rough on the scale of its crack events (docs/calibration.md, "Joint fits")
+START_SIGMA_MPA = 11.2  # -10 % (truth 12.47 MPa at 50 /s)
+RATE_1_S = 1.0 / 0.02  # the first curve's axial strain rate: platen 1 m/s, 20 mm high
 
 
 def _run(out, *extra):
@@ -27,19 +33,15 @@ def _run(out, *extra):
     return out / "stress_strain.csv"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured after the Coulomb platen-friction change: LM stalls at m = 7.80 (truth 9.0; "
-    "tensile strength 14.68 MPa) from m = 8.1, with 12 and with 30 iterations; it recovered m "
-    "within 5 % under the earlier friction law. Open in issue 17 (the joint valley is rough)."))
 def test_joint_two_rate_twin_recovers_m(tmp_path, capsys):
-    fast, slow = _run(tmp_path / "fast"), _run(tmp_path / "slow", SLOW)
-    sets = [a for s in make_synthetic.TINY_SETS for a in ("--set", s)]
+    fast, slow = _run(tmp_path / "fast", FAST), _run(tmp_path / "slow", SLOW)
+    sets = [a for s in (*make_synthetic.TINY_SETS, FAST) for a in ("--set", s)]
     out = tmp_path / "fit"
     argv = ["calibrate", str(make_synthetic.EXAMPLE), "--curve", str(fast), *sets,
             "--joint", f"{make_synthetic.EXAMPLE};{slow};{SLOW}",
             "--fit", "tensile_strength_MPa,weibull_m", "--start", f"weibull_m={START_M}",
-            "--start", "tensile_strength_MPa=13.3",
-            "--method", "lm", "--iterations", "12", "--window", "full", "--no-figures",
+            "--start", f"tensile_strength_MPa={START_SIGMA_MPA}",
+            "--method", "lm", "--iterations", "15", "--window", "auto", "--no-figures",
             "--out", str(out)]
     assert rocksph_cli.main(argv) == 0
     res = json.loads((out / "fit.json").read_text())
