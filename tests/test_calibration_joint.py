@@ -33,6 +33,7 @@ def _run(out, *extra):
     return out / "stress_strain.csv"
 
 
+@pytest.mark.slow  # 160 s on 2 loaded cores (the 2/1 m/s version: 107 s, same load)
 def test_joint_two_rate_twin_recovers_m(tmp_path, capsys):
     fast, slow = _run(tmp_path / "fast", FAST), _run(tmp_path / "slow", SLOW)
     sets = [a for s in (*make_synthetic.TINY_SETS, FAST) for a in ("--set", s)]
