@@ -223,7 +223,7 @@ DEFAULTS: dict[str, dict[str, Key]] = {
             "Non-local length l_c of the carried tensile strain that drives the Grady-Kipp "
             "damage (n = round(l_c^2 / h^2 - 1) kernel passes, docs/failure.md); 0 = local (the "
             "paper). 1.84 makes dx 1 and 0.5 mm agree (1 and 7 passes); no pass, the local "
-            "law, while h > l_c / sqrt(2).",
+            "law, while h > l_c / sqrt(1.5).",
             lo=0.0, note="<= min(width_mm, height_mm) / 4",
         ),
         "xsph": Key(True, "", "XSPH velocity smoothing (eq. 17, sign corrected).", model="xsph"),

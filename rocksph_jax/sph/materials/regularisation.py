@@ -20,7 +20,7 @@ gradient. n is fixed by (n + 1) h^2 = l_c^2:
 
     n = max(0, round(l_c^2 / h^2 - 1)),     eps_drive = S^n[(1 - D) eps_+] / (1 - D)
 
-so the averaging length is l_c wherever h <= l_c / sqrt(2); where the kernel is already wider
+so the averaging length is about l_c wherever h <= l_c / sqrt(2); where the kernel is wider
 (coarse dx) no pass is made and the local law runs unchanged. With h = 1.3 dx, l_c = 1.84 mm
 gives 1 pass at dx 1 mm and 7 at dx 0.5 mm (none at dx 2 mm); l_c = 0.9 mm none at dx 1 mm, 1
 at 0.5 mm. The carried strain, not the matrix strain, is averaged because a failed particle's
