@@ -26,6 +26,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -138,14 +139,13 @@ def _print(rows: list[dict]) -> None:
 
 
 def _read_rows(path: str | None, sets: list[str]) -> dict:
-    """Rows of an earlier --rows file with the same --set list, keyed by (dx, CFL, angle)."""
-    import os
-
-    if not path or not os.path.exists(path):
+    """Rows of an earlier --rows file with the same --set list, keyed by (dx, CFL, angle), in
+    the form `run_one` returns them (without the file's "sets" field)."""
+    if not path or not Path(path).exists():
         return {}
-    with open(path) as f:
-        rows = [json.loads(line) for line in f if line.strip()]
-    return {(r["dx_mm"], r["cfl"], r["flaw_deg"]): r for r in rows if r.get("sets") == sets}
+    rows = [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+    return {(r["dx_mm"], r["cfl"], r["flaw_deg"]): {k: v for k, v in r.items() if k != "sets"}
+            for r in rows if r.get("sets") == sets}
 
 
 def main(argv=None) -> int:
@@ -161,11 +161,14 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     done = _read_rows(args.rows, args.sets)
     rows = []
-    for dx, cfl, ang in grid(args.quick, args.dx, args.cfl, args.angles):
-        row = done.get((dx, cfl, ang)) or run_one(dx, cfl, ang, args.sets)
-        if (dx, cfl, ang) not in done and args.rows:
-            with open(args.rows, "a") as f:
-                f.write(json.dumps({**row, "sets": args.sets}) + "\n")
+    for key in grid(args.quick, args.dx, args.cfl, args.angles):
+        if key in done:
+            row = done[key]
+        else:
+            row = run_one(*key, args.sets)
+            if args.rows:
+                with open(args.rows, "a") as f:
+                    f.write(json.dumps({**row, "sets": args.sets}) + "\n")
         rows.append(row)
         if not args.json:
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
