@@ -232,8 +232,9 @@ def _band(model: Model, g_bot: jax.Array, g_top: jax.Array, capacity: int):
     """Rows (M,) and back map (N,) of the particles that can have a ghost pair: centre within
     2h + margin of its nearer plane, lowered by the deepest penetration of any particle into a
     plane (a pair needs g_i + g_j < 2h and, with hard gates, g_j > 0; the smooth gates admit
-    g_j < 0). Gather-only compaction: cumsum and a binary search (`searchsorted`).
-    Returns (rows, back, overflow)."""
+    g_j < 0). Compaction by a cumsum and one scatter of the particle numbers to their ranks
+    (ranks past M dropped; a binary search, `searchsorted`, cost ~4 % of the step in 13 loop
+    iterations of small kernels). Returns (rows, back, overflow)."""
     n = g_bot.shape[0]
     m = min(capacity, n)
     floor = jnp.zeros((), g_bot.dtype)
@@ -243,8 +244,9 @@ def _band(model: Model, g_bot: jax.Array, g_top: jax.Array, capacity: int):
     near = jnp.minimum(g_bot, g_top) < reach - floor
     pos = jnp.cumsum(near, dtype=jnp.int32)  # 1-based rank of each band particle
     back = jnp.where(near & (pos <= m), pos - 1, m)
-    rows = jnp.searchsorted(pos, jnp.arange(1, m + 1, dtype=jnp.int32), side="left")
-    rows = jnp.minimum(rows, n - 1).astype(jnp.int32)  # unused rows: a real particle, ignored
+    # unused rows: a real particle (the last), ignored
+    rows = jnp.full((m,), n - 1, jnp.int32).at[jnp.where(near, pos - 1, m)].set(
+        jnp.arange(n, dtype=jnp.int32), mode="drop")
     return rows, back.astype(jnp.int32), pos[-1] > m
 
 
