@@ -19,6 +19,13 @@ Scenes:
   strain (~800 particles, issue 17).
 
 --quick: the tiny scene, 3 starts. Wall times depend on the machine's load: quote them with it.
+
+    python benchmarks/calibration.py --scenes tiny --line-scan=-5.53,38.1,1.59,-63.1
+
+--line-scan E1,E2,E3,E4 (repeatable): instead of fits, the loss (sum of squared station residuals
+of the noisy target, the fit's loss) along the straight latent segment from the truth (a = 0) to
+the point with those relative errors (%) of the four parameters (a = 1), 29 points from -0.2 to
+1.2, and the highest loss between them (a barrier above both ends: the minima are separate).
 """
 
 from __future__ import annotations
@@ -118,6 +125,36 @@ def run_scene(scene: str, n_starts: int, work: Path, extra: list[str],
     return rows
 
 
+def _target(scene: str, work: Path, noise_mpa: float) -> Path:
+    """The scene's noisy target curve (made once per work folder, as `run_scene` makes it)."""
+    from calibration import make_synthetic
+    from rocksph_jax import cli as rocksph_cli
+
+    target = work / scene / "target"
+    if not (target / "stress_strain.csv").exists():
+        rocksph_cli.main(["run", str(make_synthetic.EXAMPLE), *_sets_argv(scene_sets(scene)),
+                          "--out", str(target), "--quiet", "--no-figures", "--snapshots", "2"])
+    return noisy_curve(target / "stress_strain.csv", work / scene / "noisy.csv", noise_mpa)
+
+
+def line_scan(scene: str, work: Path, noise_mpa: float, errors_pct: list[float],
+              points: int = 29) -> list[tuple[float, float]]:
+    """(a, loss) along the latent segment truth (a = 0) -> truth x (1 + errors_pct / 100)."""
+    from calibration import make_synthetic, parts, transforms
+
+    curve = _target(scene, work, noise_mpa)
+    specs = transforms.specs(list(NAMES))
+    part, _ = parts.share_tensile_rate(
+        parts.build_part(make_synthetic.EXAMPLE, curve, list(scene_sets(scene)), specs), specs)
+    prob = part.problem
+    # the case's values are the truth; in the fit's parameters (tensile strength at the rate)
+    truth = transforms.params_value(prob.params, prob.specs, part.setup.model)
+    z_true = prob.latent(truth)
+    z_far = prob.latent([v * (1 + e / 100) for v, e in zip(truth, errors_pct, strict=True)])
+    return [(float(a), float(np.sum(prob.residuals(z_true + a * (z_far - z_true)) ** 2)))
+            for a in np.linspace(-0.2, 1.2, points)]
+
+
 def _row(r: dict) -> str:
     e = "  ".join(f"{100 * r['rel_error'][n]:+7.2f}" for n in NAMES)
     return (f"{r['scene']:<6}{r['start']:>3}  {e}  {r['status']:<16}{r['iterations']:>4}"
@@ -141,8 +178,17 @@ def main(argv: list[str] | None = None) -> int:
                          "misfit test; by default it is passed, as a lab states its noise)")
     ap.add_argument("--calibrate-args", default="",
                     help="extra `rocksph calibrate` options (default: none, the CLI defaults)")
+    ap.add_argument("--line-scan", action="append", default=[], metavar="E1,E2,E3,E4",
+                    help="loss along the segment from the truth to these relative errors (%%) "
+                         "of " + ", ".join(NAMES) + " (no fits)")
     args = ap.parse_args(argv)
     scenes = ["tiny"] if args.quick else args.scenes.split(",")
+    if args.line_scan:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+        return _print_scans(scenes[0], Path(args.work), args.noise_mpa, args.line_scan,
+                            args.json)
     n = 3 if args.quick else args.starts
     import jax
 
@@ -161,6 +207,36 @@ def main(argv: list[str] | None = None) -> int:
               f"{sum(r['covered'] for r in sub)} of {len(sub)}")
     if args.json:
         print(json.dumps(rows, indent=1))
+    return 0
+
+
+def _print_scans(scene: str, work: Path, noise_mpa: float, texts: list[str],
+                 as_json: bool) -> int:
+    out = []
+    for text in texts:
+        errs = [float(v) for v in text.split(",")]
+        if len(errs) != len(NAMES):
+            raise SystemExit(f"--line-scan {text!r}: give {len(NAMES)} errors (%), one each "
+                             f"for {', '.join(NAMES)}")
+        scan = line_scan(scene, work, noise_mpa, errs)
+        a, loss = np.array(scan).T
+        inner = (a > 0) & (a < 1)
+        out.append({"errors_pct": errs, "scan": scan,
+                    "loss_truth": float(loss[np.isclose(a, 0)][0]),
+                    "loss_end": float(loss[np.isclose(a, 1)][0]),
+                    "barrier": float(np.max(loss[inner]))})
+    if as_json:
+        print(json.dumps(out, indent=1))
+        return 0
+    print(f"scene {scene}: loss along truth (a = 0) -> the point of the given errors (a = 1)")
+    print("a      " + "  ".join(f"{r['errors_pct']}"[:26].ljust(26) for r in out))
+    for k, a in enumerate(np.array(out[0]["scan"])[:, 0]):
+        print(f"{a:+.2f}  " + "  ".join(f"{r['scan'][k][1]:<26.4e}" for r in out))
+    for r in out:
+        separate = r["barrier"] > max(r["loss_truth"], r["loss_end"])
+        print(f"{r['errors_pct']}: loss {r['loss_truth']:.4e} at the truth, {r['loss_end']:.4e} "
+              f"at the end, highest between {r['barrier']:.4e} "
+              f"({'a barrier: separate minima' if separate else 'no barrier'})")
     return 0
 
 
