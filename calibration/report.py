@@ -18,7 +18,11 @@ A parameter's interval is reported as unbounded (None) with a warning when
   determined: see `combinations`);
 * it has a weight > WEAK_WEIGHT in a singular vector of the column-normalised Jacobian whose
   singular value is below s_max / COND_MAX (the condition number exceeds COND_MAX);
-* it does not change the curve at all (zero Jacobian column).
+* it does not change the curve at all (zero Jacobian column);
+* the fit is not at a minimum in it: the Gauss-Newton step of the local quadratic model,
+  delta = -(J^T J)^-1 J^T r, moves it by more than GN_STEP_MAX of its own sigma (a fit that
+  stalled on a rough loss or stopped at the iteration limit: the interval would be centred on a
+  point that is not the minimum of the model it is computed from).
 
 `combinations` lists the right singular vectors of the Jacobian in the coordinates a user reads
 (d ln x for a positive parameter, d x for one already logarithmic, e.g. log10 k), each with the
@@ -35,10 +39,11 @@ import numpy as np
 
 from calibration import transforms
 
-__all__ = ["CORR_MAX", "COND_MAX", "AT_BOUND_Z", "WEAK_WEIGHT", "uncertainty", "unbound",
-           "format_report", "log_coordinate"]
+__all__ = ["CORR_MAX", "COND_MAX", "AT_BOUND_Z", "WEAK_WEIGHT", "GN_STEP_MAX", "uncertainty",
+           "unbound", "format_report", "log_coordinate"]
 
 CORR_MAX = 0.99
+GN_STEP_MAX = 1.0  # sigma: a Laplace interval needs the fit at the minimum of its quadratic model
 COND_MAX = 1e3
 AT_BOUND_Z = 10.0
 WEAK_WEIGHT = 0.3
@@ -88,6 +93,16 @@ def _combinations(specs, x: np.ndarray, Jz: np.ndarray, slope: np.ndarray,
     return out
 
 
+def _gauss_newton_offsets(Jz: np.ndarray, r: np.ndarray, scale: float,
+                          sd_z: np.ndarray) -> np.ndarray:
+    """|delta_i| / sigma_i (P,) of the Gauss-Newton step delta = -(J^T J)^+ J^T r, with sigma
+    the Laplace std in z; 0 where sigma is 0 (no data) or there is no residual."""
+    if scale <= 0 or not np.any(r):
+        return np.zeros(Jz.shape[1])
+    delta = -np.linalg.pinv(Jz.T @ Jz, rcond=1e-15, hermitian=True) @ (Jz.T @ r)
+    return np.where(sd_z > 0, np.abs(delta) / np.where(sd_z > 0, sd_z, 1.0), 0.0)
+
+
 def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
                 level: float = 3.0, absolute_sigma: bool = False) -> dict[str, Any]:
     """Intervals, flags and warnings at latent z from residuals r (M,) and dr/dz (M, P).
@@ -118,6 +133,7 @@ def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
     cond, weak, _ = _weak_params(Jz)
     flags: list[list[str]] = [[] for _ in range(p)]
     warnings: list[str] = []
+    gn_sigma = _gauss_newton_offsets(Jz, r, scale, sd_z)
     for i, s in enumerate(specs):
         if _at_bound(s, z[i]):
             flags[i].append("at bound")
@@ -134,6 +150,12 @@ def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
                 warnings.append(f"{specs[i].name} and {specs[j].name} are correlated "
                                 f"{corr[i, j]:+.4f} (|corr| > {CORR_MAX:g}): only a combination "
                                 "is determined")
+    for i, s in enumerate(specs):
+        if gn_sigma[i] > GN_STEP_MAX:
+            flags[i].append("not at a minimum")
+            warnings.append(f"{s.name}: the fit is {gn_sigma[i]:.3g} sigma from the minimum of "
+                            f"its local quadratic model (Gauss-Newton step; > {GN_STEP_MAX:g}): "
+                            "not a stationary point, its interval is not determined")
     if cond > COND_MAX:
         names = [specs[i].name for i in sorted(weak)]
         warnings.append(f"Jacobian condition number {cond:.3g} > {COND_MAX:g} (columns "
@@ -156,8 +178,9 @@ def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
             "chi2": chi2, "redchi": redchi, "dof": dof, "n_residuals": m,
             "condition_number": cond, "correlation": corr.tolist(),
             "covariance_scale": scale, "absolute_sigma": bool(absolute_sigma),
+            "gauss_newton_step_sigma": gn_sigma.tolist(),
             "combinations": _combinations(specs, x, Jz, slope, scale),
-            "thresholds": {"corr_max": CORR_MAX, "cond_max": COND_MAX,
+            "thresholds": {"corr_max": CORR_MAX, "cond_max": COND_MAX, "gn_step_max": GN_STEP_MAX,
                            "at_bound_latent": AT_BOUND_Z, "weak_weight": WEAK_WEIGHT}}
 
 

@@ -75,3 +75,23 @@ def test_degenerate_pair_is_flagged_unbounded(scene):
     # the weakest combination is (mostly) log10 k against m
     weak = rep["combinations"][-1]["vector"]
     assert abs(weak["d weibull_log10_k"]) + abs(weak["d ln weibull_m"]) > 0.9
+
+
+def test_a_point_off_the_minimum_gets_no_interval():
+    """Linear residuals r(z) = A z - b with noise: at the least-squares solution the Gauss-Newton
+    step is ~0 sigma and both intervals are bounded; 3 sigma away along the first parameter
+    (a fit that stalled there) that parameter is flagged "not at a minimum", unbounded."""
+    specs = transforms.specs(NAMES)
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((40, 2)) * [1.0, 0.5]
+    b = A @ np.array([2.7, 2.5]) + 0.01 * rng.standard_normal(40)
+    z_min = np.linalg.lstsq(A, b, rcond=None)[0]
+    rep = report.uncertainty(specs, z_min, A @ z_min - b, A)
+    assert max(rep["gauss_newton_step_sigma"]) < 1e-6
+    assert all(iv is not None for iv in rep["interval"]) and rep["warnings"] == []
+    sd_z0 = np.sqrt(rep["covariance_scale"] * np.linalg.inv(A.T @ A)[0, 0])
+    z_off = z_min + np.array([3.0 * sd_z0, 0.0])
+    rep = report.uncertainty(specs, z_off, A @ z_off - b, A)
+    assert rep["gauss_newton_step_sigma"][0] > report.GN_STEP_MAX
+    assert rep["interval"][0] is None and "not at a minimum" in rep["flags"][0]
+    assert any("not a stationary point" in w for w in rep["warnings"])
