@@ -81,6 +81,18 @@ def noisy_curve(clean: Path, out: Path, noise_mpa: float, seed: int = 0) -> Path
     return out
 
 
+def _target(scene: str, work: Path, noise_mpa: float) -> Path:
+    """The scene's noisy target curve (the run made once per work folder, then the noise)."""
+    from calibration import make_synthetic
+    from rocksph_jax import cli as rocksph_cli
+
+    target = work / scene / "target"
+    if not (target / "stress_strain.csv").exists():
+        rocksph_cli.main(["run", str(make_synthetic.EXAMPLE), *_sets_argv(scene_sets(scene)),
+                          "--out", str(target), "--quiet", "--no-figures", "--snapshots", "2"])
+    return noisy_curve(target / "stress_strain.csv", work / scene / "noisy.csv", noise_mpa)
+
+
 def run_scene(scene: str, n_starts: int, work: Path, extra: list[str],
               noise_mpa: float = 0.0, stated_noise: bool = True) -> list[dict]:
     from calibration import make_synthetic
@@ -88,10 +100,7 @@ def run_scene(scene: str, n_starts: int, work: Path, extra: list[str],
 
     sets = scene_sets(scene)
     target = work / scene / "target"
-    if not (target / "stress_strain.csv").exists():
-        rocksph_cli.main(["run", str(make_synthetic.EXAMPLE), *_sets_argv(sets), "--out",
-                          str(target), "--quiet", "--no-figures", "--snapshots", "2"])
-    curve = noisy_curve(target / "stress_strain.csv", work / scene / "noisy.csv", noise_mpa)
+    curve = _target(scene, work, noise_mpa)
     rows = []
     truth = None
     for i, f in enumerate(random_factors(n_starts)):
@@ -123,18 +132,6 @@ def run_scene(scene: str, n_starts: int, work: Path, extra: list[str],
                      "particles": res["run"]["particles"], "n_steps": res["run"]["n_steps"]})
         print(_row(rows[-1]), flush=True)
     return rows
-
-
-def _target(scene: str, work: Path, noise_mpa: float) -> Path:
-    """The scene's noisy target curve (made once per work folder, as `run_scene` makes it)."""
-    from calibration import make_synthetic
-    from rocksph_jax import cli as rocksph_cli
-
-    target = work / scene / "target"
-    if not (target / "stress_strain.csv").exists():
-        rocksph_cli.main(["run", str(make_synthetic.EXAMPLE), *_sets_argv(scene_sets(scene)),
-                          "--out", str(target), "--quiet", "--no-figures", "--snapshots", "2"])
-    return noisy_curve(target / "stress_strain.csv", work / scene / "noisy.csv", noise_mpa)
 
 
 def line_scan(scene: str, work: Path, noise_mpa: float, errors_pct: list[float],
