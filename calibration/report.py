@@ -93,13 +93,11 @@ def _combinations(specs, x: np.ndarray, Jz: np.ndarray, slope: np.ndarray,
     return out
 
 
-def _gauss_newton_offsets(Jz: np.ndarray, r: np.ndarray, scale: float,
+def _gauss_newton_offsets(jtj_inv: np.ndarray, Jz: np.ndarray, r: np.ndarray,
                           sd_z: np.ndarray) -> np.ndarray:
-    """|delta_i| / sigma_i (P,) of the Gauss-Newton step delta = -(J^T J)^+ J^T r, with sigma
-    the Laplace std in z; 0 where sigma is 0 (no data) or there is no residual."""
-    if scale <= 0 or not np.any(r):
-        return np.zeros(Jz.shape[1])
-    delta = -np.linalg.pinv(Jz.T @ Jz, rcond=1e-15, hermitian=True) @ (Jz.T @ r)
+    """|delta_i| / sigma_i (P,) of the Gauss-Newton step delta = -(J^T J)^+ J^T r (jtj_inv the
+    pseudo-inverse), with sigma the Laplace std in z; 0 where sigma is 0 (no residual, no data)."""
+    delta = -jtj_inv @ (Jz.T @ r)
     return np.where(sd_z > 0, np.abs(delta) / np.where(sd_z > 0, sd_z, 1.0), 0.0)
 
 
@@ -126,14 +124,15 @@ def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
     dof = max(m - p, 1)
     redchi = chi2 / dof
     scale = max(1.0, redchi) if absolute_sigma else redchi
-    covz = scale * np.linalg.pinv(Jz.T @ Jz, rcond=1e-15, hermitian=True)
+    jtj_inv = np.linalg.pinv(Jz.T @ Jz, rcond=1e-15, hermitian=True)
+    covz = scale * jtj_inv
     sd_z = np.sqrt(np.maximum(np.diag(covz), 0.0))
     corr = np.clip(covz / np.outer(np.where(sd_z > 0, sd_z, 1.0), np.where(sd_z > 0, sd_z, 1.0)),
                    -1.0, 1.0)
     cond, weak, _ = _weak_params(Jz)
     flags: list[list[str]] = [[] for _ in range(p)]
     warnings: list[str] = []
-    gn_sigma = _gauss_newton_offsets(Jz, r, scale, sd_z)
+    gn_sigma = _gauss_newton_offsets(jtj_inv, Jz, r, sd_z)
     for i, s in enumerate(specs):
         if _at_bound(s, z[i]):
             flags[i].append("at bound")
