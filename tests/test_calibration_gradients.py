@@ -94,3 +94,17 @@ def test_gradient_norm_history(scene):
     assert len(h["norm_MPa"]) == n and np.asarray(h["jacobian_rel_MPa"]).shape == (n, 4)
     assert 0 < h["peak_index"] < n - 1
     assert h["max_norm_pre_peak_MPa"] > 0 and np.isfinite(h["post_over_pre"])
+
+
+def test_jacobian_is_finite_far_from_the_platens():
+    """A specimen tall enough that particles sit 12-24 dx from a platen, where the smooth
+    contact's softplus tail is subnormal (~1e-200 in float64): the platen friction's split
+    between the two reactions divided by it and made every tangent NaN from the first step
+    (the ~800-particle twin of benchmarks/calibration.py, 20 x 40 mm). One record of steps."""
+    s = make_synthetic.tiny_setup("specimen.height_mm=40", "flaws.0.centre_mm=[5.0,20.0]")
+    st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
+    n = s.model.record_every
+    rec = curves.record_strains(s.model, s.params, n)
+    stations = curves.make_stations(np.array([0.5 * rec[-1], rec[-1]]), rec)
+    _, J = fit.curve_jacobian(s.model, s.params, st, n, stations, FIELDS, "forward")
+    assert np.all(np.isfinite(J)), J

@@ -1,9 +1,12 @@
 """Smooth switches converge to the hard ones in the SPH specimen."""
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from rocksph_jax.run import chunks, records
-from rocksph_jax.sph import integrate
+from rocksph_jax.sph import integrate, smooth
 from tests import _sph
 
 
@@ -31,3 +34,21 @@ def test_smooth_switches_converge_to_hard():
     diffs = [np.sqrt(np.mean((curves[k] - hard) ** 2)) / hard.max() for k in (30, 100, 300)]
     assert diffs[0] > diffs[1] > diffs[2]
     assert diffs[2] < 0.05
+
+
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+def test_soft_minimum_derivative_is_finite_in_the_softplus_tail(dtype):
+    """A smooth switch's tail reaches the subnormal range (softplus(-600) = 1e-261 in float64);
+    lo / hi's derivative holds 1 / hi^2, which underflows there: the soft minimum must still
+    give finite tangents (it gave NaN for hi = 1e-200 in float64 before `divisible`)."""
+    tiny = 1e-200 if dtype == jnp.float64 else 1e-25
+    a = jnp.array([0.0, tiny, tiny, 0.5 * tiny, 1.0], dtype)
+    b = jnp.array([tiny, tiny, 0.0, tiny, 2.0], dtype)
+    one = jnp.ones_like(a)
+    val, tan = jax.jit(lambda a, b: jax.jvp(
+        lambda a, b: smooth.minimum_nonneg(a, b, 30.0), (a, b), (one, one)))(a, b)
+    assert np.all(np.isfinite(np.asarray(tan))), tan
+    np.testing.assert_allclose(np.asarray(val), np.minimum(np.asarray(a), np.asarray(b)),
+                               rtol=0.03)
+    assert not bool(smooth.divisible(jnp.array(tiny, dtype)))
+    assert bool(smooth.divisible(jnp.array(1e-9, dtype)))

@@ -156,7 +156,7 @@ def platen_forces(
         # two reactions follows the normal forces)
         press = press_bot + press_top
         ft = _friction(press, v[:, 0], f_other, mass, params.platen_friction, dt, model)
-        pressed = press > 0
+        pressed = smooth.divisible(press)  # a softplus tail (~1e-261) is not pressed
         share_top = jnp.where(pressed, press_top / jnp.where(pressed, press, 1.0), 0.0)
         ft_top, ft_bot = ft * share_top, ft * (1.0 - share_top)
         fx = fx + ft_bot + ft_top

@@ -8,6 +8,11 @@ Every switch takes its argument already divided by a natural scale (so it is dim
     clip01(x) = clip(x, 0, 1)  ->  relu(x) - relu(x - 1)
     minimum_nonneg(a, b)       ->  p-norm soft minimum (exactly 0 when a or b is 0)
 
+`divisible(x)` is the guard of every division by a quantity that can be anywhere in [0, inf):
+the smooth twins have exponential tails (softplus(-600) = 1e-261 in float64), and the
+derivative of a / x holds 1 / x^2, which underflows to 0 below sqrt(tiny) and turns the
+tangent into inf or NaN while the value is still finite.
+
 As s grows each twin converges to its hard switch; in the SPH specimen the smooth curve
 approaches the hard one (tests/test_smooth_switches.py).
 """
@@ -17,7 +22,13 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["relu", "step", "clip01", "minimum_nonneg"]
+__all__ = ["relu", "step", "clip01", "minimum_nonneg", "divisible"]
+
+
+def divisible(x: jax.Array) -> jax.Array:
+    """x > sqrt(tiny) of x's dtype (1.5e-154 in float64, 1.1e-19 in float32): dividing by x is
+    safe in value and in derivative (1 / x^2 stays finite and non-zero)."""
+    return x > jnp.sqrt(jnp.finfo(jnp.result_type(x)).tiny)
 
 
 def relu(x: jax.Array, sharpness: float | None) -> jax.Array:
@@ -46,6 +57,6 @@ def minimum_nonneg(a: jax.Array, b: jax.Array, sharpness: float | None) -> jax.A
     if sharpness is None:
         return jnp.minimum(a, b)
     lo, hi = jnp.minimum(a, b), jnp.maximum(a, b)
-    ok = hi > 0
+    ok = divisible(hi)  # below: lo <= hi is ~0 anyway, and lo / hi's derivative would be NaN
     ratio = jnp.where(ok, lo / jnp.where(ok, hi, 1.0), 0.0)
     return lo * (1.0 + ratio**sharpness) ** (-1.0 / sharpness)

@@ -127,7 +127,7 @@ def return_factors(
     ok = denom > 1e-6 * G
     d_lambda = jnp.where(ok, f_plus / jnp.where(ok, denom, 1.0), 0.0)
     d_lambda = jnp.minimum(d_lambda, sqrt_j2 / G)
-    has_dev = sqrt_j2 > 0
+    has_dev = smooth.divisible(sqrt_j2)
     r = jnp.where(has_dev, 1.0 - G * d_lambda / jnp.where(has_dev, sqrt_j2, 1.0), 1.0)
     return i1 - 9.0 * K * alpha_psi * d_lambda, r, d_lambda
 
