@@ -84,7 +84,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--final-strain", type=float, default=None,
                    help="run to this axial strain (default: the curve's last strain)")
     p.add_argument("--multi-start", type=int, default=1, metavar="K",
-                   help="K starts: the given one and K-1 random latent perturbations")
+                   help="up to K fits: from the (screened) start and K-1 random latent "
+                        "perturbations of it; with --noise-mpa the first fit that reaches the "
+                        "stated noise ends the search")
     p.add_argument("--spread", type=float, default=0.3,
                    help="latent spread of the random starts (0.3 ~ 30 %%)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts")
@@ -225,7 +227,11 @@ def _fit_kwargs(args, names, label: str = "iteration") -> dict[str, Any]:
                 learning_rate=args.learning_rate, resume=args.resume, callback=progress)
 
 
-def _run_fit(args, problem, z0, out: Path, names):
+def _run_fit(args, problem, z0, out: Path, names, good_enough=None):
+    """Screen `--screen` starts, then fit from the best (`--multi-start K`: from it and K - 1
+    random perturbations of it, in order; with `good_enough`, the first fit it accepts ends
+    the search). Measured on the tiny twin (docs/calibration.md): fits from the K best
+    screened starts recover fewer starts than perturbations of the best."""
     from calibration import fit
 
     kw = _fit_kwargs(args, names)
@@ -239,8 +245,26 @@ def _run_fit(args, problem, z0, out: Path, names):
         best = fit.fit(problem, z0, state_file=out / "fit_state.json", **kw)
         return best, [best], z0
     starts = fit.random_starts(z0, args.multi_start, args.spread, args.seed)
-    best, results = fit.multi_start(problem, starts, state_file=out / "fit_state.json", **kw)
+    best, results = fit.multi_start(problem, starts, state_file=out / "fit_state.json",
+                                    good_enough=good_enough, **kw)
+    if len(results) < len(starts):
+        print(f"multi-start: fit {len(results)} reached the stated noise; "
+              f"{len(starts) - len(results)} start(s) not needed")
     return best, results, z0
+
+
+def _noise_reached(args, parts):
+    """With --noise-mpa (and no ensemble): accept a fit whose station misfit passes the noise
+    test of calibration/misfit.py (one forward run per curve)."""
+    if args.ensemble or args.noise_mpa is None:
+        return None
+    from calibration import misfit
+
+    def accept(result) -> bool:
+        r = [(p.problem.curve(result.z)[0] - p.station_stress) / 1e6 for p in parts]
+        return misfit.statistics(r, args.noise_mpa, len(result.names))["consistent"]
+
+    return accept
 
 
 def _refit(args, problem, z0, out: Path, k: int):
@@ -307,7 +331,8 @@ def main_calibrate(args: argparse.Namespace) -> int:
               f"{p.final_strain:.5g}, sharpness {p.case['model']['sharpness']:g}, "
               f"{p.problem.stations.n} stations up to {p.problem.stations.strain[-1]:.5g}")
     print(f"fit {problem.names} by {args.method} ({args.mode} mode)")
-    best, all_results, z_fit0 = _run_fit(args, problem, z0, out, problem.names)
+    best, all_results, z_fit0 = _run_fit(args, problem, z0, out, problem.names,
+                                         _noise_reached(args, parts))
     if args.ensemble:
         parts, problem, best, noise = ensemble_cli.refresh(
             args, parts, problem, best, lambda pb, z, k: _refit(args, pb, z, out, k))

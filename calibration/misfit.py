@@ -26,9 +26,21 @@ import numpy as np
 
 from calibration import report
 
-__all__ = ["REDCHI_MAX", "noise_check"]
+__all__ = ["REDCHI_MAX", "noise_check", "statistics"]
 
 REDCHI_MAX = 1.5
+
+
+def statistics(residuals_mpa: Sequence[np.ndarray], noise_mpa: float,
+               n_params: int) -> dict[str, Any]:
+    """chi^2, dof, reduced chi^2, RMS misfit (MPa) of the station residuals (one (n_k,) array
+    per curve, MPa) at the stated noise, and whether the reduced chi^2 is <= REDCHI_MAX."""
+    r = np.concatenate([np.asarray(x, np.float64).ravel() for x in residuals_mpa])
+    dof = max(r.size - n_params, 1)
+    chi2 = float(np.sum((r / noise_mpa) ** 2))
+    return {"noise_MPa": float(noise_mpa), "rms_misfit_MPa": float(np.sqrt(np.mean(r**2))),
+            "chi2": chi2, "dof": dof, "redchi": chi2 / dof, "redchi_max": REDCHI_MAX,
+            "consistent": chi2 / dof <= REDCHI_MAX}
 
 
 def noise_check(rep: dict[str, Any], residuals_mpa: Sequence[np.ndarray], noise_mpa: float,
@@ -36,12 +48,8 @@ def noise_check(rep: dict[str, Any], residuals_mpa: Sequence[np.ndarray], noise_
     """Test the station residuals (one (n_k,) array per curve, MPa) against `noise_mpa`; on
     failure add a warning and set every std / interval of `rep` (the `report.uncertainty`
     dict, changed in place) to None. Returns the record stored as rep["misfit"]."""
-    r = np.concatenate([np.asarray(x, np.float64).ravel() for x in residuals_mpa])
-    dof = max(r.size - n_params, 1)
-    chi2 = float(np.sum((r / noise_mpa) ** 2))
-    rms = float(np.sqrt(np.mean(r**2)))
-    out = {"noise_MPa": float(noise_mpa), "rms_misfit_MPa": rms, "chi2": chi2, "dof": dof,
-           "redchi": chi2 / dof, "redchi_max": REDCHI_MAX, "consistent": chi2 / dof <= REDCHI_MAX}
+    out = statistics(residuals_mpa, noise_mpa, n_params)
+    rms, chi2, dof = out["rms_misfit_MPa"], out["chi2"], out["dof"]
     rep["misfit"] = out
     if not out["consistent"]:
         rep["warnings"].append(

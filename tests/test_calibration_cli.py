@@ -170,3 +170,24 @@ def test_cli_reports_a_fit_short_of_the_noise(tmp_path, capsys):
     assert not m["consistent"] and m["rms_misfit_MPa"] > 0.5
     assert res["interval_3sigma"] == dict.fromkeys(make_synthetic.TRUTH)
     assert "local minimum" in capsys.readouterr().out
+
+
+def test_cli_multi_start_stops_at_the_stated_noise(tmp_path, capsys):
+    """`--multi-start K`: the screened start first, then perturbations of it; with
+    `--noise-mpa` the first fit that reaches the stated noise ends the search."""
+    out = tmp_path / "fit"
+    base = ("--iterations", "0", "--screen", "3", "--multi-start", "2", "--no-figures",
+            "--start", "cohesion_MPa=12")
+    assert cli.main_calibrate(cli.parse_args(_argv(out, *base, "--noise-mpa", "0.05"))) == 0
+    res = json.loads((out / "fit.json").read_text())
+    printed = capsys.readouterr().out
+    losses = [float(v) for v in printed.split("screened starts: loss ")[1].split(";")[0]
+              .split(", ")]
+    ms = res["multi_start"]
+    assert len(ms) == 2  # neither zero-iteration fit reaches 0.05 MPa: both were fitted
+    assert ms[0]["loss"] == pytest.approx(min(losses), rel=1e-3)  # printed to 4 digits
+    assert res["screened_start"] == ms[0]["start"]
+    out2 = tmp_path / "fit2"  # a noise every start reaches: one fit only
+    assert cli.main_calibrate(cli.parse_args(_argv(out2, *base, "--noise-mpa", "50"))) == 0
+    assert len(json.loads((out2 / "fit.json").read_text())["multi_start"]) == 1
+    assert "1 start(s) not needed" in capsys.readouterr().out
