@@ -26,6 +26,12 @@ Scenes:
 of the noisy target, the fit's loss) along the straight latent segment from the truth (a = 0) to
 the point with those relative errors (%) of the four parameters (a = 1), 29 points from -0.2 to
 1.2, and the highest loss between them (a barrier above both ends: the minima are separate).
+
+    python benchmarks/calibration.py --scenes issue --jacobian-check=22,-24,24,-26
+
+--jacobian-check E1,E2,E3,E4: instead of fits, the station Jacobian of the curve at the point
+with those relative errors (%), forward mode against central differences of latent step 1e-2
+and 1e-3, station by station: where the two differ, the derivative is no guide to a fit step.
 """
 
 from __future__ import annotations
@@ -137,19 +143,58 @@ def run_scene(scene: str, n_starts: int, work: Path, extra: list[str],
 def line_scan(scene: str, work: Path, noise_mpa: float, errors_pct: list[float],
               points: int = 29) -> list[tuple[float, float]]:
     """(a, loss) along the latent segment truth (a = 0) -> truth x (1 + errors_pct / 100)."""
+    prob, truth = _problem(scene, work, noise_mpa)
+    z_true = prob.latent(truth)
+    z_far = prob.latent([v * (1 + e / 100) for v, e in zip(truth, errors_pct, strict=True)])
+    return [(float(a), float(np.sum(prob.residuals(z_true + a * (z_far - z_true)) ** 2)))
+            for a in np.linspace(-0.2, 1.2, points)]
+
+
+def _problem(scene: str, work: Path, noise_mpa: float):
+    """The fit problem of the scene's noisy target, and the truth in its parameters."""
     from calibration import make_synthetic, parts, transforms
 
     curve = _target(scene, work, noise_mpa)
     specs = transforms.specs(list(NAMES))
     part, _ = parts.share_tensile_rate(
         parts.build_part(make_synthetic.EXAMPLE, curve, list(scene_sets(scene)), specs), specs)
-    prob = part.problem
     # the case's values are the truth; in the fit's parameters (tensile strength at the rate)
-    truth = transforms.params_value(prob.params, prob.specs, part.setup.model)
-    z_true = prob.latent(truth)
-    z_far = prob.latent([v * (1 + e / 100) for v, e in zip(truth, errors_pct, strict=True)])
-    return [(float(a), float(np.sum(prob.residuals(z_true + a * (z_far - z_true)) ** 2)))
-            for a in np.linspace(-0.2, 1.2, points)]
+    return part.problem, transforms.params_value(part.problem.params, part.problem.specs,
+                                                 part.setup.model)
+
+
+def jacobian_check(scene: str, work: Path, noise_mpa: float, errors_pct: list[float],
+                   steps: tuple[float, ...] = (1e-2, 1e-3)) -> dict:
+    """Station stress (MPa), forward-mode d stress / d z (MPa per latent unit) and central
+    differences of each latent step, at truth x (1 + errors_pct / 100)."""
+    prob, truth = _problem(scene, work, noise_mpa)
+    z = prob.latent([v * (1 + e / 100) for v, e in zip(truth, errors_pct, strict=True)])
+    y, J = prob.stress_jacobian(z)
+    out = {"errors_pct": errors_pct, "strain": prob.stations.strain.tolist(),
+           "stress_MPa": (np.asarray(y) / 1e6).tolist(), "jacfwd": (np.asarray(J) / 1e6).tolist()}
+    for h in steps:
+        fd = np.stack([(prob.stress(z + h * e) - prob.stress(z - h * e)) / (2e6 * h)
+                       for e in np.eye(len(z))], axis=1)
+        out[f"fd_{h:g}"] = fd.tolist()
+    return out
+
+
+def _print_jacobian_check(res: dict) -> None:
+    J = np.array(res["jacfwd"])
+    fds = {k[3:]: np.array(v) for k, v in res.items() if k.startswith("fd_")}
+    print(f"station Jacobian at errors {res['errors_pct']} %: |dS/dz| (MPa per latent unit) "
+          "and |jacfwd - FD| / |FD| per station")
+    print("strain %  stress MPa  |jacfwd|  " + "  ".join(f"|FD {h}|  diff {h}" for h in fds))
+    for i, e in enumerate(res["strain"]):
+        cols = "  ".join(f"{np.linalg.norm(fd[i]):>8.3g}  {_rel(J[i], fd[i]):>8.3g}"
+                         for fd in fds.values())
+        print(f"{100 * e:8.3f}  {res['stress_MPa'][i]:10.2f}  {np.linalg.norm(J[i]):8.3g}  "
+              + cols)
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    n = np.linalg.norm(b)
+    return float(np.linalg.norm(a - b) / n) if n > 0 else float(np.linalg.norm(a) > 0)
 
 
 def _row(r: dict) -> str:
@@ -178,8 +223,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--line-scan", action="append", default=[], metavar="E1,E2,E3,E4",
                     help="loss along the segment from the truth to these relative errors (%%) "
                          "of " + ", ".join(NAMES) + " (no fits)")
+    ap.add_argument("--jacobian-check", default=None, metavar="E1,E2,E3,E4",
+                    help="station Jacobian (forward mode) against central differences at the "
+                         "point of these relative errors (%%) (no fits)")
     args = ap.parse_args(argv)
     scenes = ["tiny"] if args.quick else args.scenes.split(",")
+    if args.jacobian_check:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+        res = jacobian_check(scenes[0], Path(args.work), args.noise_mpa,
+                             _errors(args.jacobian_check, "--jacobian-check"))
+        if args.json:
+            print(json.dumps(res, indent=1))
+        else:
+            _print_jacobian_check(res)
+        return 0
     if args.line_scan:
         import jax
 
@@ -207,14 +266,19 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _errors(text: str, option: str) -> list[float]:
+    errs = [float(v) for v in text.split(",")]
+    if len(errs) != len(NAMES):
+        raise SystemExit(f"{option} {text!r}: give {len(NAMES)} errors (%), one each for "
+                         f"{', '.join(NAMES)}")
+    return errs
+
+
 def _print_scans(scene: str, work: Path, noise_mpa: float, texts: list[str],
                  as_json: bool) -> int:
     out = []
     for text in texts:
-        errs = [float(v) for v in text.split(",")]
-        if len(errs) != len(NAMES):
-            raise SystemExit(f"--line-scan {text!r}: give {len(NAMES)} errors (%), one each "
-                             f"for {', '.join(NAMES)}")
+        errs = _errors(text, "--line-scan")
         scan = line_scan(scene, work, noise_mpa, errs)
         a, loss = np.array(scan).T
         inner = (a > 0) & (a < 1)
