@@ -72,8 +72,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help=f"screen K starts (the given one and K-1 random latent perturbations "
                         f"of --spread) by one forward run each; fit from the best "
                         f"({DEFAULT_SCREEN}; 1: no screening)")
-    p.add_argument("--mode", choices=("forward", "reverse"), default="forward",
-                   help="derivatives by jax.jacfwd (default) or checkpointed reverse mode")
+    p.add_argument("--mode", choices=("forward", "reverse", "fd"), default="forward",
+                   help="derivatives by jax.jacfwd (default), checkpointed reverse mode, or "
+                        "forward differences of latent step --fd-step (fd: the slope on a "
+                        "fit step's scale where crack events make the exact derivative huge)")
+    p.add_argument("--fd-step", type=float, default=0.02,
+                   help="latent step of --mode fd (0.02 ~ 2 %% of a log-scaled parameter)")
     p.add_argument("--learning-rate", type=float, default=0.05,
                    help="Adam step in latent units (0.05 ~ 5 %% of a log-like parameter)")
     p.add_argument("--stations", type=int, default=32,
@@ -144,6 +148,10 @@ def _check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--stations = {args.stations} is out of range: allowed >= 4")
     if not 0 <= args.profile <= 5:
         raise ValueError(f"--profile = {args.profile} is out of range: allowed 0 (none) to 5")
+    if args.mode == "fd" and args.ensemble:
+        raise ValueError("--mode fd with --ensemble: not available (allowed: forward, reverse)")
+    if not 0 < args.fd_step <= 1:
+        raise ValueError(f"--fd-step = {args.fd_step} is out of range: allowed (0, 1]")
     if args.screen < 1:
         raise ValueError(f"--screen = {args.screen} is out of range: allowed >= 1")
     if args.multi_start < 1:
@@ -206,7 +214,7 @@ def _build(args: argparse.Namespace, specs, starts):
 
     kw = dict(strain_unit=args.strain_unit, starts=starts, sharpness=args.sharpness,
               n_stations=args.stations, window=args.window, mode=args.mode,
-              weights=loss_weights(args.weight))
+              weights=loss_weights(args.weight), fd_step=args.fd_step)
     out = [parts.build_part(args.case, args.curve, args.set, specs,
                             final_strain=args.final_strain, **kw)]
     out[0], specs = parts.share_tensile_rate(out[0], specs)

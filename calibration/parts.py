@@ -61,9 +61,11 @@ def build_part(case_path: str | Path, curve_path: str | Path, sets: Sequence[str
                specs: Sequence[transforms.ParamSpec], *, strain_unit: str = "fraction",
                starts: dict[str, float] | None = None, final_strain: float | None = None,
                sharpness: float | None = None, n_stations: int = 32, window: str = "full",
-               mode: str = "forward", weights: losses.LossWeights | None = None) -> Part:
+               mode: str = "forward", weights: losses.LossWeights | None = None,
+               fd_step: float = 0.02) -> Part:
     """Build one part (see the module doc). `starts` (user units) override the case's values
-    of fitted parameters; `weights` of the loss terms (default `losses.LossWeights()`)."""
+    of fitted parameters; `weights` of the loss terms (default `losses.LossWeights()`);
+    `fd_step` the latent step of mode 'fd'."""
     import jax
 
     from rocksph_jax.case import config
@@ -98,7 +100,8 @@ def build_part(case_path: str | Path, curve_path: str | Path, sets: Sequence[str
     meas_st = curves.resample(e_meas, s_meas, stations.strain)
     target = losses.make_target(stations.strain, meas_st)
     problem = fit.Problem(setup.model, params, state, setup.n_steps, tuple(specs),
-                          stations, target, weights or losses.LossWeights(), mode=mode)
+                          stations, target, weights or losses.LossWeights(), mode=mode,
+                          fd_step=fd_step)
     return Part(str(case_path), str(curve_path), tuple(sets), case, setup, problem,
                 (e_meas, s_meas), meas_st, final)
 

@@ -11,6 +11,10 @@ station stress (Pa) as a function of z; two differentiation modes give the same 
 * `mode='reverse'`: `simulate(..., checkpoint=True)` (one stored state per record, each record's
   inner scan recomputed) and `jax.value_and_grad` of the loss: one backward pass whatever the
   parameter count; Jacobians by `jax.jacrev` (one batched backward pass per output).
+* `mode='fd'`: forward differences of the outputs at a latent step `fd_step` (P + 1 forward
+  runs). Past a curve's main drop the exact derivative can be orders of magnitude larger than
+  the change over any step a fit takes (crack events: docs/calibration.md, "Derivatives past
+  the drop"); the difference quotient is the slope on the step's scale.
 
 `JointProblem` stacks several problems (curves) that share the fit parameters.
 """
@@ -33,7 +37,7 @@ from rocksph_jax.sph.state import Model, Params, State
 
 __all__ = ["Mode", "Problem", "JointProblem", "raw_specs", "sampled_curve", "curve_jacobian"]
 
-Mode = Literal["forward", "reverse"]
+Mode = Literal["forward", "reverse", "fd"]
 _STATIC = ("model", "n_steps", "fields", "checkpoint")
 
 
@@ -83,8 +87,8 @@ def raw_specs(fields: Sequence[str]) -> tuple[ParamSpec, ...]:
 
 
 def _check_mode(mode: str) -> None:
-    if mode not in ("forward", "reverse"):
-        raise ValueError(f"mode = {mode!r} is out of range: allowed 'forward' or 'reverse'")
+    if mode not in ("forward", "reverse", "fd"):
+        raise ValueError(f"mode = {mode!r} is out of range: allowed 'forward', 'reverse' or 'fd'")
 
 
 def _dummy_target(stations: curves.Stations, dtype) -> losses.Target:
@@ -123,14 +127,19 @@ class Problem:
     target: losses.Target
     weights: losses.LossWeights = dataclasses.field(default_factory=losses.LossWeights)
     mode: Mode = "forward"
+    fd_step: float = 0.02  # latent step of mode 'fd' (~2 % of a log-scaled parameter)
 
     def __post_init__(self) -> None:
         _check_mode(self.mode)
+        if not 0 < self.fd_step <= 1:
+            raise ValueError(f"fd_step = {self.fd_step!r} is out of range: allowed (0, 1]")
 
     @staticmethod
     def raw(model: Model, params: Params, state: State, n_steps: int,
             stations: curves.Stations, fields: Sequence[str], mode: Mode = "forward") -> Problem:
         """A problem on raw Params fields (z = SI values) with a placeholder target."""
+        if mode == "fd":
+            raise ValueError("mode 'fd' steps the latent coordinate: not for raw SI fields")
         return Problem(model, params, state, n_steps, raw_specs(fields), stations,
                        _dummy_target(stations, params.dt_s.dtype), mode=mode)
 
@@ -195,17 +204,35 @@ class Problem:
     def residuals(self, z) -> np.ndarray:
         """Residuals r (M,) at z from one forward run (no derivative): what a Levenberg-Marquardt
         trial step needs before it is accepted."""
-        sim = jnp.asarray(self.stress(z), self.dtype)
-        return np.asarray(losses.residuals(sim, *self._targs()), np.float64)
+        return self.residuals_of(self.stress(z))
 
     def outputs_jacobian(self, z, mode: Mode | None = None):
         """(residuals r (M,), dr/dz (M, P), station stress (S,), dstress/dz (S, P))."""
         mode = mode or self.mode
         _check_mode(mode)
+        if mode == "fd":
+            return self._fd_outputs_jacobian(np.asarray(z, np.float64))
         J, out = _out_jac[mode](*self._args(z), *self._targs(), **self._kw(mode == "reverse"))
         m = self.stations.n + losses.N_EXTRA
         out, J = np.asarray(out), np.asarray(J)
         return out[:m], J[:m], out[m:], J[m:]
+
+    def _fd_outputs_jacobian(self, z: np.ndarray):
+        """`outputs_jacobian` by forward differences of latent step `fd_step` (P + 1 runs)."""
+        def outputs(zz):
+            y = self.stress(zz)
+            return self.residuals_of(y), y
+
+        r0, y0 = outputs(z)
+        cols = [outputs(z + self.fd_step * e) for e in np.eye(z.size)]
+        Jr = np.stack([(r - r0) / self.fd_step for r, _ in cols], axis=1)
+        Jy = np.stack([(y - y0) / self.fd_step for _, y in cols], axis=1)
+        return r0, Jr, y0, Jy
+
+    def residuals_of(self, stress_pa: np.ndarray) -> np.ndarray:
+        """Residuals (M,) of a station stress (S,) Pa against this problem's target."""
+        sim = jnp.asarray(stress_pa, self.dtype)
+        return np.asarray(losses.residuals(sim, *self._targs()), np.float64)
 
     def stress_jacobian(self, z, mode: Mode | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Station stress (S,) Pa and d stress / d z (S, P)."""
@@ -215,7 +242,7 @@ class Problem:
     def loss_and_grad(self, z) -> tuple[float, np.ndarray, np.ndarray]:
         """(loss, d loss / d z (P,), station stress (S,)): jacfwd in forward mode, one
         checkpointed backward pass in reverse mode."""
-        if self.mode == "forward":
+        if self.mode != "reverse":
             r, Jr, sim, _ = self.outputs_jacobian(z)
             return float(r @ r), 2.0 * Jr.T @ r, sim
         (val, (_, sim)), g = _loss_grad_rev(*self._args(z), *self._targs(), **self._kw(True))

@@ -191,3 +191,19 @@ def test_cli_multi_start_stops_at_the_stated_noise(tmp_path, capsys):
     assert cli.main_calibrate(cli.parse_args(_argv(out2, *base, "--noise-mpa", "50"))) == 0
     assert len(json.loads((out2 / "fit.json").read_text())["multi_start"]) == 1
     assert "1 start(s) not needed" in capsys.readouterr().out
+
+
+def test_cli_fd_mode_and_its_checks(tmp_path):
+    """`--mode fd`: one LM iteration on forward differences; fit.json records the mode and
+    the command line the step; bad steps and the ensemble get one line each."""
+    out = tmp_path / "fit"
+    args = cli.parse_args(_argv(out, "--iterations", "1", "--screen", "1", "--mode", "fd",
+                                "--fd-step", "0.01", "--no-figures"))
+    assert cli.main_calibrate(args) == 0
+    res = json.loads((out / "fit.json").read_text())
+    assert res["mode"] == "fd" and "--fd-step 0.01" in " ".join(res["command_line"])
+    assert res["iterations"] >= 1 and np.isfinite(res["loss"])
+    with pytest.raises(ValueError, match="--fd-step = 0.0 is out of range"):
+        cli.main_calibrate(cli.parse_args(_argv(out, "--mode", "fd", "--fd-step", "0")))
+    with pytest.raises(ValueError, match="--mode fd with --ensemble"):
+        cli.main_calibrate(cli.parse_args(_argv(out, "--mode", "fd", "--ensemble", "2")))

@@ -121,6 +121,30 @@ def test_residuals_match_the_jacobian_run(twin):
     np.testing.assert_allclose(twin.residuals(z), r, rtol=1e-9, atol=1e-12)
 
 
+def test_fd_mode_matches_jacfwd_before_the_peak(twin):
+    """mode='fd' (forward differences of latent step fd_step): before the peak, where the curve
+    is smooth, its Jacobian is jacfwd's to the step's truncation error; the residuals are the
+    forward run's, and the loss gradient is 2 J^T r."""
+    import dataclasses
+
+    z = twin.latent(TRUTH * np.array([1.05, 0.95, 1.0, 1.02]))
+    r, Jr, y, Jy = twin.outputs_jacobian(z)
+    fd = dataclasses.replace(twin, mode="fd", fd_step=1e-5)
+    r2, Jr2, y2, Jy2 = fd.outputs_jacobian(z)
+    np.testing.assert_allclose(r2, r, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(y2, y, rtol=1e-9, atol=1e-3)  # Pa
+    pre = slice(0, int(np.argmax(y)))
+    scale = float(np.max(y))  # Pa per latent unit: the peak stress
+    np.testing.assert_allclose(Jy2[pre], Jy[pre], rtol=0, atol=2e-3 * scale)
+    loss, g, _ = fd.loss_and_grad(z)
+    np.testing.assert_allclose(g, 2.0 * Jr2.T @ r2, rtol=1e-12)
+    with pytest.raises(ValueError, match="fd_step"):
+        dataclasses.replace(twin, mode="fd", fd_step=0.0)
+    with pytest.raises(ValueError, match="raw SI"):
+        fit.Problem.raw(twin.model, twin.params, twin.state, twin.n_steps, twin.stations,
+                        ("cohesion_pa",), mode="fd")
+
+
 def test_lbfgs_optax_direction_with_line_search(twin, tmp_path):
     """method='lbfgs': optax.lbfgs direction, Armijo backtracking on forward runs; every
     accepted step decreases the loss, and its state file resumes like Adam's."""
