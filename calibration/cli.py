@@ -38,8 +38,8 @@ import numpy as np
 
 from calibration import ensemble_cli
 
-__all__ = ["add_parser", "main_calibrate", "parse_args", "calibrate_case", "DEFAULT_SHARPNESS",
-           "DEFAULT_ITERATIONS", "DEFAULT_SCREEN"]
+__all__ = ["add_parser", "main_calibrate", "parse_args", "calibrate_case", "bounded",
+           "DEFAULT_SHARPNESS", "DEFAULT_ITERATIONS", "DEFAULT_SCREEN"]
 
 DEFAULT_SHARPNESS = 30.0
 DEFAULT_ITERATIONS = 20
@@ -61,6 +61,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="case keys to fit, e.g. cohesion_MPa,weibull_m")
     p.add_argument("--start", action="append", default=[], metavar="NAME=VALUE",
                    help="start value of a fitted parameter in its case unit (repeatable)")
+    p.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
+                   help="narrower fit bounds of a fitted parameter, case units (repeatable; "
+                        "e.g. tensile_strength_MPa=5:20 from a Brazilian test); default: the "
+                        "case key's allowed range")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a case key (repeatable)")
     p.add_argument("--iterations", type=int, default=DEFAULT_ITERATIONS,
@@ -190,6 +194,28 @@ def _parse_joint(text: str) -> tuple[str, str, list[str]]:
     return items[0], items[1], [s for s in items[2:] if s]
 
 
+def bounded(specs, items: list[str]):
+    """The specs with `--bounds NAME=LO:HI` applied (case units; inside the allowed range)."""
+    out = {s.name: s for s in specs}
+    for item in items:
+        name, _, text = item.partition("=")
+        name = name.strip()
+        lo_text, sep, hi_text = text.partition(":")
+        try:
+            lo, hi = float(lo_text), float(hi_text)
+        except ValueError:
+            lo = hi = math.nan
+        if name not in out:
+            raise ValueError(f"--bounds {item!r}: {name!r} is not among the fitted parameters "
+                             f"{list(out)}")
+        s = out[name]
+        if not (sep and s.kind == "sigmoid" and s.lo <= lo < hi <= s.hi):
+            raise ValueError(f"--bounds {item!r}: expected {name}=LO:HI with {s.lo:g} <= LO < "
+                             f"HI <= {s.hi:g} {s.unit}")
+        out[name] = s.with_bounds(lo, hi)
+    return tuple(out.values())
+
+
 def loss_weights(items: list[str]):
     """`--weight TERM=VALUE` items -> `losses.LossWeights` (one line naming a bad item)."""
     from calibration import losses
@@ -314,7 +340,8 @@ def main_calibrate(args: argparse.Namespace) -> int:
     from rocksph_jax.case import config
     from rocksph_jax.io import atomic_path
 
-    specs = transforms.specs([n for n in args.fit.split(",") if n.strip()])
+    specs = bounded(transforms.specs([n for n in args.fit.split(",") if n.strip()]),
+                    args.bounds)
     starts = transforms.parse_assignments(args.start)
     unknown = sorted(set(starts) - {s.name for s in specs})
     if unknown:

@@ -207,3 +207,24 @@ def test_cli_fd_mode_and_its_checks(tmp_path):
         cli.main_calibrate(cli.parse_args(_argv(out, "--mode", "fd", "--fd-step", "0")))
     with pytest.raises(ValueError, match="--mode fd with --ensemble"):
         cli.main_calibrate(cli.parse_args(_argv(out, "--mode", "fd", "--ensemble", "2")))
+
+
+def test_cli_bounds_narrow_the_fit_range(tmp_path):
+    """`--bounds NAME=LO:HI` (case units) replaces the case key's range in the transform, the
+    report and fit.json; out-of-range or unknown bounds, and a start outside, get one line."""
+    out = tmp_path / "fit"
+    args = cli.parse_args(_argv(out, "--iterations", "0", "--screen", "1", "--no-figures",
+                                "--bounds", "cohesion_MPa=5:40", "--start", "cohesion_MPa=14"))
+    assert cli.main_calibrate(args) == 0
+    res = json.loads((out / "fit.json").read_text())
+    assert res["bounds"]["cohesion_MPa"] == [5.0, 40.0]
+    assert res["bounds"]["weibull_m"] == [0.0, 100.0]  # the case key's own range
+    assert res["parameters"]["cohesion_MPa"] == pytest.approx(14.0, rel=1e-12)
+    for bad, match in (("cohesion_MPa=5:2000", "expected cohesion_MPa=LO:HI with 0 <= LO"),
+                       ("cohesion_MPa=5", "expected cohesion_MPa=LO:HI"),
+                       ("friction_angle_deg=10:40", "not among the fitted parameters")):
+        with pytest.raises(ValueError, match=match):
+            cli.main_calibrate(cli.parse_args(_argv(out, "--bounds", bad)))
+    with pytest.raises(ValueError, match=r"cohesion_MPa = 50.0 MPa is out of range: allowed"):
+        cli.main_calibrate(cli.parse_args(_argv(out, "--bounds", "cohesion_MPa=5:40",
+                                                "--start", "cohesion_MPa=50")))
