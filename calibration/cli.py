@@ -36,14 +36,13 @@ from typing import Any
 
 import numpy as np
 
-from calibration import ensemble_cli
+from calibration import ensemble_cli, options
 
-__all__ = ["add_parser", "main_calibrate", "parse_args", "calibrate_case", "bounded",
-           "DEFAULT_SHARPNESS", "DEFAULT_ITERATIONS", "DEFAULT_SCREEN"]
+__all__ = ["add_parser", "main_calibrate", "parse_args", "calibrate_case", "DEFAULT_SHARPNESS",
+           "DEFAULT_ITERATIONS", "DEFAULT_SCREEN"]
 
-DEFAULT_SHARPNESS = 30.0
-DEFAULT_ITERATIONS = 20
-DEFAULT_SCREEN = 4
+DEFAULT_SHARPNESS, DEFAULT_ITERATIONS, DEFAULT_SCREEN = (
+    options.DEFAULT_SHARPNESS, options.DEFAULT_ITERATIONS, options.DEFAULT_SCREEN)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -51,73 +50,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "calibrate", help="fit case parameters to a measured stress-strain curve",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("case", help="case TOML file (specimen, flaws, known constants)")
-    p.add_argument("--curve", required=True,
-                   help="measured curve: CSV / WebPlotDigitizer export, axial strain and axial "
-                        "stress in MPa, compression positive")
-    p.add_argument("--strain-unit", choices=("fraction", "percent"), default="fraction",
-                   help="unit of the curve's strain column (default fraction)")
-    p.add_argument("--fit", required=True, metavar="NAME,NAME,...",
-                   help="case keys to fit, e.g. cohesion_MPa,weibull_m")
-    p.add_argument("--start", action="append", default=[], metavar="NAME=VALUE",
-                   help="start value of a fitted parameter in its case unit (repeatable)")
-    p.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
-                   help="narrower fit bounds of a fitted parameter, case units (repeatable; "
-                        "e.g. tensile_strength_MPa=5:20 from a Brazilian test); default: the "
-                        "case key's allowed range")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a case key (repeatable)")
-    p.add_argument("--iterations", type=int, default=DEFAULT_ITERATIONS,
-                   help=f"optimiser iterations ({DEFAULT_ITERATIONS})")
-    p.add_argument("--method", choices=("lm", "adam", "lbfgs"), default="lm",
-                   help="lm (Levenberg-Marquardt on the curve Jacobian, default), adam (Optax) "
-                        "or lbfgs (optax.lbfgs direction, Armijo backtracking)")
-    p.add_argument("--screen", type=int, default=DEFAULT_SCREEN, metavar="K",
-                   help=f"screen K starts (the given one and K-1 random latent perturbations "
-                        f"of --spread) by one forward run each; fit from the best "
-                        f"({DEFAULT_SCREEN}; 1: no screening)")
-    p.add_argument("--mode", choices=("forward", "reverse", "fd"), default="forward",
-                   help="derivatives by jax.jacfwd (default), checkpointed reverse mode, or "
-                        "forward differences of latent step --fd-step (fd: the slope on a "
-                        "fit step's scale where crack events make the exact derivative huge)")
-    p.add_argument("--fd-step", type=float, default=0.02,
-                   help="latent step of --mode fd (0.02 ~ 2 %% of a log-scaled parameter)")
-    p.add_argument("--learning-rate", type=float, default=0.05,
-                   help="Adam step in latent units (0.05 ~ 5 %% of a log-like parameter)")
-    p.add_argument("--stations", type=int, default=32,
-                   help="strain stations compared (32, equally spaced over the common range)")
-    p.add_argument("--sharpness", type=float, default=None,
-                   help=f"model.sharpness of the fit (default: the case's, or "
-                        f"{DEFAULT_SHARPNESS:g} for a hard-switch case; 0 keeps hard switches)")
-    p.add_argument("--final-strain", type=float, default=None,
-                   help="run to this axial strain (default: the curve's last strain)")
-    p.add_argument("--multi-start", type=int, default=1, metavar="K",
-                   help="up to K fits: from the (screened) start and K-1 random latent "
-                        "perturbations of it; with --noise-mpa the first fit that reaches the "
-                        "stated noise ends the search")
-    p.add_argument("--spread", type=float, default=0.3,
-                   help="latent spread of the random starts (0.3 ~ 30 %%)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random starts")
-    p.add_argument("--resume", action="store_true",
-                   help="continue from DIR/fit_state.json (same options)")
-    p.add_argument("--window", choices=("full", "auto"), default="full",
-                   help="stations cover the whole curve (full, default) or end, with the run, "
-                        "shortly after the curve's main drop (auto)")
-    p.add_argument("--joint", action="append", default=[],
-                   metavar="'CASE.toml;CURVE.csv[;SECTION.KEY=VALUE...]'",
-                   help="another curve sharing the fitted parameters, with its own case file "
-                        "and --set overrides (after the common --set; repeatable)")
-    p.add_argument("--weight", action="append", default=[], metavar="TERM=VALUE",
-                   help="weight of a loss term (repeatable, >= 0): curve (1), peak_stress (1), "
-                        "peak_strain (0.5), modulus (0.1), and the post-peak features "
-                        "drop_strain, residual, energy (0 each); see docs/calibration.md")
-    p.add_argument("--profile", type=int, default=0, metavar="K",
-                   help="after the fit, profile the worst-determined parameter: refit the "
-                        "others with it pinned at K latent steps each side (1-5: +-2.5, 5, "
-                        "10, 20, 40 %%; 2K short fits; 0: none, default)")
-    ensemble_cli.add_arguments(p)
-    p.add_argument("--no-figures", action="store_true", help="write fit.json only")
-    p.add_argument("--out", default=None, help="output folder (default calibrations/<case>)")
+    options.add_arguments(p)
     p.set_defaults(func=main_calibrate)
     return p
 
@@ -145,107 +78,17 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
-def _check_args(args: argparse.Namespace) -> None:
-    if args.iterations < 0:
-        raise ValueError(f"--iterations = {args.iterations} is out of range: allowed >= 0")
-    if args.stations < 4:
-        raise ValueError(f"--stations = {args.stations} is out of range: allowed >= 4")
-    if not 0 <= args.profile <= 5:
-        raise ValueError(f"--profile = {args.profile} is out of range: allowed 0 (none) to 5")
-    if args.mode == "fd" and args.ensemble:
-        raise ValueError("--mode fd with --ensemble: not available (allowed: forward, reverse)")
-    if not 0 < args.fd_step <= 1:
-        raise ValueError(f"--fd-step = {args.fd_step} is out of range: allowed (0, 1]")
-    if args.screen < 1:
-        raise ValueError(f"--screen = {args.screen} is out of range: allowed >= 1")
-    if args.multi_start < 1:
-        raise ValueError(f"--multi-start = {args.multi_start} is out of range: allowed >= 1")
-    if not args.learning_rate > 0:
-        raise ValueError(f"--learning-rate = {args.learning_rate} is out of range: allowed > 0")
-    if args.sharpness is not None and args.sharpness < 0:
-        raise ValueError(f"--sharpness = {args.sharpness} is out of range: allowed >= 0")
-    if args.final_strain is not None and not 0 < args.final_strain <= 0.2:
-        raise ValueError(f"--final-strain = {args.final_strain} is out of range: allowed "
-                         "(0, 0.2]")
-
-
-def _command(args: argparse.Namespace) -> list[str]:
-    """The calibration as an explicit `rocksph calibrate` command line (every option given)."""
-    cmd = ["rocksph", "calibrate", str(args.case)]
-    for key, val in vars(args).items():
-        opt = "--" + key.replace("_", "-")
-        if key in ("case", "func", "command") or val is None or val is False:
-            continue
-        if val is True:
-            cmd.append(opt)
-        elif isinstance(val, list):
-            cmd += [a for v in val for a in (opt, str(v))]
-        else:
-            cmd += [opt, str(val)]
-    return cmd
-
-
-def _parse_joint(text: str) -> tuple[str, str, list[str]]:
-    """'CASE.toml;CURVE.csv[;SECTION.KEY=VALUE...]' -> (case, curve, sets)."""
-    items = [s.strip() for s in text.split(";")]
-    if len(items) < 2 or not items[0] or not items[1]:
-        raise ValueError(f"--joint {text!r}: expected 'CASE.toml;CURVE.csv[;SECTION.KEY=VALUE"
-                         "...]'")
-    return items[0], items[1], [s for s in items[2:] if s]
-
-
-def bounded(specs, items: list[str]):
-    """The specs with `--bounds NAME=LO:HI` applied (case units; inside the allowed range)."""
-    out = {s.name: s for s in specs}
-    for item in items:
-        name, _, text = item.partition("=")
-        name = name.strip()
-        lo_text, sep, hi_text = text.partition(":")
-        try:
-            lo, hi = float(lo_text), float(hi_text)
-        except ValueError:
-            lo = hi = math.nan
-        if name not in out:
-            raise ValueError(f"--bounds {item!r}: {name!r} is not among the fitted parameters "
-                             f"{list(out)}")
-        s = out[name]
-        if not (sep and s.kind == "sigmoid" and s.lo <= lo < hi <= s.hi):
-            raise ValueError(f"--bounds {item!r}: expected {name}=LO:HI with {s.lo:g} <= LO < "
-                             f"HI <= {s.hi:g} {s.unit}")
-        out[name] = s.with_bounds(lo, hi)
-    return tuple(out.values())
-
-
-def loss_weights(items: list[str]):
-    """`--weight TERM=VALUE` items -> `losses.LossWeights` (one line naming a bad item)."""
-    from calibration import losses
-
-    terms = [f for f in losses.LossWeights.__dataclass_fields__ if f != "tau"]
-    values: dict[str, float] = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        name = name.strip()
-        if not sep or name not in terms:
-            raise ValueError(f"--weight {item!r}: expected TERM=VALUE with TERM one of {terms}")
-        try:
-            values[name] = float(text)
-        except ValueError:
-            raise ValueError(f"--weight {item!r}: the value is not a number (allowed "
-                             ">= 0)") from None
-    return losses.LossWeights(**values)
-
-
 def _build(args: argparse.Namespace, specs, starts):
     from calibration import parts
 
     kw = dict(strain_unit=args.strain_unit, starts=starts, sharpness=args.sharpness,
               n_stations=args.stations, window=args.window, mode=args.mode,
-              weights=loss_weights(args.weight), fd_step=args.fd_step)
+              weights=options.loss_weights(args.weight), fd_step=args.fd_step)
     out = [parts.build_part(args.case, args.curve, args.set, specs,
                             final_strain=args.final_strain, **kw)]
     out[0], specs = parts.share_tensile_rate(out[0], specs)
     for text in args.joint:
-        case, curve, sets = _parse_joint(text)
+        case, curve, sets = options.parse_joint(text)
         out.append(parts.build_part(case, curve, [*args.set, *sets], specs, **kw))
     return out
 
@@ -334,13 +177,13 @@ def profile_lines(prof: dict, unit: str) -> list[str]:
 
 def main_calibrate(args: argparse.Namespace) -> int:
     """Run the calibration described by parsed arguments; returns the exit status (0)."""
-    _check_args(args)
+    options.check_args(args)
 
     from calibration import analysis, fit, losses, plots, report, transforms
     from rocksph_jax.case import config
     from rocksph_jax.io import atomic_path
 
-    specs = bounded(transforms.specs([n for n in args.fit.split(",") if n.strip()]),
+    specs = options.bounded(transforms.specs([n for n in args.fit.split(",") if n.strip()]),
                     args.bounds)
     starts = transforms.parse_assignments(args.start)
     unknown = sorted(set(starts) - {s.name for s in specs})
@@ -412,7 +255,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
         "multi_start": [{"start": dict(zip(problem.names, q.history["values"][0], strict=True)),
                          "parameters": dict(zip(problem.names, q.values.tolist(), strict=True)),
                          "loss": q.loss, "status": q.status} for q in all_results],
-        **report.provenance(_command(args), list(args.set)), "argv": list(sys.argv),
+        **report.provenance(options.command_line(args), list(args.set)), "argv": list(sys.argv),
         "curves": [], "case": str(args.case), "curve": str(args.curve),
         "strain_unit": args.strain_unit, "resolved_case": case,
     }

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from calibration import curves, fit, losses, tensile, transforms
-from calibration.cli import DEFAULT_SHARPNESS
+from calibration.options import DEFAULT_SHARPNESS
 
 __all__ = ["Part", "build_part", "station_window", "share_tensile_rate", "DEFAULT_SHARPNESS",
            "POST_DROP_FRACTION"]
