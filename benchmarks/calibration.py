@@ -144,8 +144,7 @@ def line_scan(scene: str, work: Path, noise_mpa: float, errors_pct: list[float],
               points: int = 29) -> list[tuple[float, float]]:
     """(a, loss) along the latent segment truth (a = 0) -> truth x (1 + errors_pct / 100)."""
     prob, truth = _problem(scene, work, noise_mpa)
-    z_true = prob.latent(truth)
-    z_far = prob.latent([v * (1 + e / 100) for v, e in zip(truth, errors_pct, strict=True)])
+    z_true, z_far = prob.latent(truth), _point(prob, truth, errors_pct)
     return [(float(a), float(np.sum(prob.residuals(z_true + a * (z_far - z_true)) ** 2)))
             for a in np.linspace(-0.2, 1.2, points)]
 
@@ -163,12 +162,17 @@ def _problem(scene: str, work: Path, noise_mpa: float):
                                                  part.setup.model)
 
 
+def _point(prob, truth, errors_pct: list[float]) -> np.ndarray:
+    """Latent z of truth x (1 + errors_pct / 100)."""
+    return prob.latent([v * (1 + e / 100) for v, e in zip(truth, errors_pct, strict=True)])
+
+
 def jacobian_check(scene: str, work: Path, noise_mpa: float, errors_pct: list[float],
                    steps: tuple[float, ...] = (1e-2, 1e-3)) -> dict:
     """Station stress (MPa), forward-mode d stress / d z (MPa per latent unit) and central
     differences of each latent step, at truth x (1 + errors_pct / 100)."""
     prob, truth = _problem(scene, work, noise_mpa)
-    z = prob.latent([v * (1 + e / 100) for v, e in zip(truth, errors_pct, strict=True)])
+    z = _point(prob, truth, errors_pct)
     y, J = prob.stress_jacobian(z)
     out = {"errors_pct": errors_pct, "strain": prob.stations.strain.tolist(),
            "stress_MPa": (np.asarray(y) / 1e6).tolist(), "jacfwd": (np.asarray(J) / 1e6).tolist()}
@@ -228,10 +232,10 @@ def main(argv: list[str] | None = None) -> int:
                          "point of these relative errors (%%) (no fits)")
     args = ap.parse_args(argv)
     scenes = ["tiny"] if args.quick else args.scenes.split(",")
-    if args.jacobian_check:
-        import jax
+    import jax
 
-        jax.config.update("jax_enable_x64", True)
+    jax.config.update("jax_enable_x64", True)  # every scene is float64
+    if args.jacobian_check:
         res = jacobian_check(scenes[0], Path(args.work), args.noise_mpa,
                              _errors(args.jacobian_check, "--jacobian-check"))
         if args.json:
@@ -240,15 +244,9 @@ def main(argv: list[str] | None = None) -> int:
             _print_jacobian_check(res)
         return 0
     if args.line_scan:
-        import jax
-
-        jax.config.update("jax_enable_x64", True)
         return _print_scans(scenes[0], Path(args.work), args.noise_mpa, args.line_scan,
                             args.json)
     n = 3 if args.quick else args.starts
-    import jax
-
-    jax.config.update("jax_enable_x64", True)
     print("scene start  " + "  ".join(f"{n[:7]:>7}" for n in NAMES)
           + "  (error %)  status        iters  wall_s  3-sigma covers / unbounded")
     rows = []

@@ -130,6 +130,11 @@ def _run_fit(args, problem, z0, out: Path, names, good_enough=None):
     return best, results, z0
 
 
+def _residuals_mpa(parts, stresses_pa) -> list[np.ndarray]:
+    """Station residuals (MPa), simulated minus measured, of each curve's station stress."""
+    return [(y - p.station_stress) / 1e6 for y, p in zip(stresses_pa, parts, strict=True)]
+
+
 def _noise_reached(args, parts):
     """With --noise-mpa (and no ensemble): accept a fit whose station misfit passes the noise
     test of calibration/misfit.py (one forward run per curve)."""
@@ -138,7 +143,7 @@ def _noise_reached(args, parts):
     from calibration import misfit
 
     def accept(result) -> bool:
-        r = [(p.problem.curve(result.z)[0] - p.station_stress) / 1e6 for p in parts]
+        r = _residuals_mpa(parts, [p.problem.stress(result.z) for p in parts])
         return misfit.statistics(r, args.noise_mpa, len(result.names))["consistent"]
 
     return accept
@@ -222,8 +227,8 @@ def main_calibrate(args: argparse.Namespace) -> int:
     if not args.ensemble and args.noise_mpa is not None:
         from calibration import misfit
 
-        misfit.noise_check(rep, [(y - p.station_stress) / 1e6 for (y, _, _), p in zip(
-            fits, parts, strict=True)], args.noise_mpa, len(specs))
+        misfit.noise_check(rep, _residuals_mpa(parts, [y for y, _, _ in fits]),
+                           args.noise_mpa, len(specs))
     prof = _profile(args, problem, best.z, rep, specs)
     info = analysis.analyse(problem, best.z)
     # one uncertainty everywhere: the report's (latent coordinate; NaN -> null where unbounded)

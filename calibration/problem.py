@@ -240,8 +240,8 @@ class Problem:
         return y, J
 
     def loss_and_grad(self, z) -> tuple[float, np.ndarray, np.ndarray]:
-        """(loss, d loss / d z (P,), station stress (S,)): jacfwd in forward mode, one
-        checkpointed backward pass in reverse mode."""
+        """(loss, d loss / d z (P,), station stress (S,)): 2 J^T r of `outputs_jacobian` in
+        forward and fd mode, one checkpointed backward pass in reverse mode."""
         if self.mode != "reverse":
             r, Jr, sim, _ = self.outputs_jacobian(z)
             return float(r @ r), 2.0 * Jr.T @ r, sim
