@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from calibration import ensemble_cli, options
+from calibration import ensemble_cli, options, starts
 
 __all__ = ["add_parser", "main_calibrate", "parse_args", "calibrate_case", "DEFAULT_SHARPNESS",
            "DEFAULT_ITERATIONS", "DEFAULT_SCREEN"]
@@ -78,10 +78,10 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
-def _build(args: argparse.Namespace, specs, starts):
+def _build(args: argparse.Namespace, specs, given):
     from calibration import parts
 
-    kw = dict(strain_unit=args.strain_unit, starts=starts, sharpness=args.sharpness,
+    kw = dict(strain_unit=args.strain_unit, starts=given, sharpness=args.sharpness,
               n_stations=args.stations, window=args.window, mode=args.mode,
               weights=options.loss_weights(args.weight), fd_step=args.fd_step)
     out = [parts.build_part(args.case, args.curve, args.set, specs,
@@ -102,32 +102,6 @@ def _fit_kwargs(args, names, label: str = "iteration") -> dict[str, Any]:
 
     return dict(method=args.method, iterations=args.iterations,
                 learning_rate=args.learning_rate, resume=args.resume, callback=progress)
-
-
-def _run_fit(args, problem, z0, out: Path, names, good_enough=None):
-    """Screen `--screen` starts, then fit from the best (`--multi-start K`: from it and K - 1
-    random perturbations of it, in order; with `good_enough`, the first fit it accepts ends
-    the search). Measured on the tiny twin (docs/calibration.md): fits from the K best
-    screened starts recover fewer starts than perturbations of the best."""
-    from calibration import fit
-
-    kw = _fit_kwargs(args, names)
-    if args.screen > 1 and not (args.resume and (out / "fit_state.json").exists()):
-        cands = fit.random_starts(z0, args.screen, args.spread, args.seed + 1000)
-        losses = [float(np.sum(problem.residuals(c) ** 2)) for c in cands]
-        print("screened starts: loss " + ", ".join(f"{v:.4g}" for v in losses)
-              + f"; fitting from start {int(np.argmin(losses))}")
-        z0 = cands[int(np.argmin(losses))]
-    if args.multi_start == 1:
-        best = fit.fit(problem, z0, state_file=out / "fit_state.json", **kw)
-        return best, [best], z0
-    starts = fit.random_starts(z0, args.multi_start, args.spread, args.seed)
-    best, results = fit.multi_start(problem, starts, state_file=out / "fit_state.json",
-                                    good_enough=good_enough, **kw)
-    if len(results) < len(starts):
-        print(f"multi-start: fit {len(results)} reached the stated noise; "
-              f"{len(starts) - len(results)} start(s) not needed")
-    return best, results, z0
 
 
 def _residuals_mpa(parts, stresses_pa) -> list[np.ndarray]:
@@ -190,12 +164,12 @@ def main_calibrate(args: argparse.Namespace) -> int:
 
     specs = options.bounded(transforms.specs([n for n in args.fit.split(",") if n.strip()]),
                     args.bounds)
-    starts = transforms.parse_assignments(args.start)
-    unknown = sorted(set(starts) - {s.name for s in specs})
+    given = transforms.parse_assignments(args.start)
+    unknown = sorted(set(given) - {s.name for s in specs})
     if unknown:
         raise ValueError(f"--start {unknown}: not among the fitted parameters "
                          f"{[s.name for s in specs]}")
-    parts = _build(args, specs, starts)
+    parts = _build(args, specs, given)
     specs = parts[0].problem.specs
     problem = parts[0].problem if len(parts) == 1 else fit.JointProblem(
         tuple(p.problem for p in parts))
@@ -214,8 +188,9 @@ def main_calibrate(args: argparse.Namespace) -> int:
               f"{p.final_strain:.5g}, sharpness {p.case['model']['sharpness']:g}, "
               f"{p.problem.stations.n} stations up to {p.problem.stations.strain[-1]:.5g}")
     print(f"fit {problem.names} by {args.method} ({args.mode} mode)")
-    best, all_results, z_fit0 = _run_fit(args, problem, z0, out, problem.names,
-                                         _noise_reached(args, parts))
+    fits_done = starts.run_fits(args, problem, z0, out, _fit_kwargs(args, problem.names),
+                                _noise_reached(args, parts))
+    best, all_results, z_fit0 = fits_done.best, fits_done.results, fits_done.start
     if args.ensemble:
         parts, problem, best, noise = ensemble_cli.refresh(
             args, parts, problem, best, lambda pb, z, k: _refit(args, pb, z, out, k))
@@ -229,6 +204,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
 
         misfit.noise_check(rep, _residuals_mpa(parts, [y for y, _, _ in fits]),
                            args.noise_mpa, len(specs))
+    report.other_minima(rep, fits_done.values, fits_done.losses)
     prof = _profile(args, problem, best.z, rep, specs)
     info = analysis.analyse(problem, best.z)
     # one uncertainty everywhere: the report's (latent coordinate; NaN -> null where unbounded)
@@ -257,6 +233,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
         "laplace_std": dict(zip(problem.names, info["laplace_std"], strict=True)),
         "correlation": rep["correlation"],
         "sensitivity": info,
+        "search": fits_done.search,
         "multi_start": [{"start": dict(zip(problem.names, q.history["values"][0], strict=True)),
                          "parameters": dict(zip(problem.names, q.values.tolist(), strict=True)),
                          "loss": q.loss, "status": q.status} for q in all_results],

@@ -8,12 +8,13 @@ import math
 
 from calibration import ensemble_cli
 
-__all__ = ["DEFAULT_SHARPNESS", "DEFAULT_ITERATIONS", "DEFAULT_SCREEN", "add_arguments",
-           "check_args", "command_line", "parse_joint", "bounded", "loss_weights"]
+__all__ = ["DEFAULT_SHARPNESS", "DEFAULT_ITERATIONS", "DEFAULT_SCREEN", "DEFAULT_SEARCH",
+           "add_arguments", "check_args", "command_line", "parse_joint", "bounded", "loss_weights"]
 
 DEFAULT_SHARPNESS = 30.0
 DEFAULT_ITERATIONS = 20
 DEFAULT_SCREEN = 4
+DEFAULT_SEARCH = 0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -43,6 +44,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"screen K starts (the given one and K-1 random latent perturbations "
                         f"of --spread) by one forward run each; fit from the best "
                         f"({DEFAULT_SCREEN}; 1: no screening)")
+    p.add_argument("--search", type=int, default=DEFAULT_SEARCH, metavar="G",
+                   help=f"global first stage: G generations of CMA-ES (derivative-free, one "
+                        f"forward run per sample, initial spread --spread) from the start; the "
+                        f"fit starts from its best point and --screen is not used "
+                        f"({DEFAULT_SEARCH}: none)")
+    p.add_argument("--search-population", type=int, default=None, metavar="N",
+                   help="CMA-ES samples per generation (default 4 + 3 ln P: 8 for 4 "
+                        "parameters)")
     p.add_argument("--mode", choices=("forward", "reverse", "fd"), default="forward",
                    help="derivatives by jax.jacfwd (default), checkpointed reverse mode, or "
                         "forward differences of latent step --fd-step (fd: the slope on a "
@@ -60,10 +69,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="run to this axial strain (default: the curve's last strain)")
     p.add_argument("--multi-start", type=int, default=1, metavar="K",
                    help="up to K fits: from the (screened) start and K-1 random latent "
-                        "perturbations of it; with --noise-mpa the first fit that reaches the "
-                        "stated noise ends the search")
+                        "perturbations of it, or with --search K searches (next seed, twice "
+                        "the population each) and a fit from each; with --noise-mpa the first "
+                        "fit that reaches the stated noise ends them")
     p.add_argument("--spread", type=float, default=0.3,
-                   help="latent spread of the random starts (0.3 ~ 30 %%)")
+                   help="latent spread of the random starts and the search's initial "
+                        "spread (0.3 ~ 30 %%)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts")
     p.add_argument("--resume", action="store_true",
                    help="continue from DIR/fit_state.json (same options)")
@@ -101,6 +112,13 @@ def check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--fd-step = {args.fd_step} is out of range: allowed (0, 1]")
     if args.screen < 1:
         raise ValueError(f"--screen = {args.screen} is out of range: allowed >= 1")
+    if args.search < 0:
+        raise ValueError(f"--search = {args.search} is out of range: allowed >= 0")
+    if args.search_population is not None and args.search_population < 2:
+        raise ValueError(f"--search-population = {args.search_population} is out of range: "
+                         "allowed >= 2")
+    if not args.spread > 0:
+        raise ValueError(f"--spread = {args.spread} is out of range: allowed > 0")
     if args.multi_start < 1:
         raise ValueError(f"--multi-start = {args.multi_start} is out of range: allowed >= 1")
     if not args.learning_rate > 0:

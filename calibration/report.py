@@ -22,7 +22,11 @@ A parameter's interval is reported as unbounded (None) with a warning when
 * the fit is not at a minimum in it: the Gauss-Newton step of the local quadratic model,
   delta = -(J^T J)^-1 J^T r, moves it by more than GN_STEP_MAX of its own sigma (a fit that
   stalled on a rough loss or stopped at the iteration limit: the interval would be centred on a
-  point that is not the minimum of the model it is computed from).
+  point that is not the minimum of the model it is computed from);
+* another evaluated point (a search's samples, another restart's fit) lies outside its
+  interval and fits the curve as well: loss within level^2 of the fit's in the same chi^2
+  scale (`other_minima`, the likelihood-ratio region at that level reaches beyond the Laplace
+  interval: the data have more than one minimum).
 
 `combinations` lists the right singular vectors of the Jacobian in the coordinates a user reads
 (d ln x for a positive parameter, d x for one already logarithmic, e.g. log10 k), each with the
@@ -40,7 +44,7 @@ import numpy as np
 from calibration import transforms
 
 __all__ = ["CORR_MAX", "COND_MAX", "AT_BOUND_Z", "WEAK_WEIGHT", "GN_STEP_MAX", "uncertainty",
-           "unbound", "format_report", "log_coordinate"]
+           "unbound", "other_minima", "format_report", "log_coordinate"]
 
 CORR_MAX = 0.99
 GN_STEP_MAX = 1.0  # sigma: a Laplace interval needs the fit at the minimum of its quadratic model
@@ -188,6 +192,34 @@ def unbound(rep: dict[str, Any], i: int, flag: str) -> None:
     std and interval None, `flag` added to its flags (a check that needs more than J)."""
     rep["flags"][i].append(flag)
     rep["std"][i], rep["interval"][i] = None, None
+
+
+def other_minima(rep: dict[str, Any], values: np.ndarray, losses: np.ndarray) -> list[int]:
+    """Flag (in place) the parameters of `rep` (`uncertainty`'s dict at the fit) whose interval
+    excludes an evaluated point, values (E, P) in user units with losses (E,), that fits as
+    well: (loss - chi2) / covariance_scale <= level^2, i.e. inside the likelihood-ratio region
+    of the report's level. Returns the indices flagged (unbounded, with a warning each)."""
+    values = np.asarray(values, np.float64).reshape(-1, len(rep["names"]))
+    losses = np.asarray(losses, np.float64)
+    dchi2 = (losses - rep["chi2"]) / rep["covariance_scale"]
+    near = np.isfinite(dchi2) & (dchi2 <= rep["level"] ** 2)
+    flagged = []
+    for i, (name, unit) in enumerate(zip(rep["names"], rep["units"], strict=True)):
+        iv = rep["interval"][i]
+        if iv is None:
+            continue
+        outside = near & ((values[:, i] < iv[0]) | (values[:, i] > iv[1]))
+        if not np.any(outside):
+            continue
+        k = int(np.flatnonzero(outside)[np.argmin(dchi2[outside])])
+        rep["warnings"].append(
+            f"{name}: an evaluated point with {name} = {values[k, i]:.5g} {unit}, outside its "
+            f"interval [{iv[0]:.5g}, {iv[1]:.5g}], fits the curve as well (delta chi^2 "
+            f"{dchi2[k]:+.3g} <= {rep['level'] ** 2:g}): the data have more than one minimum; "
+            "its interval is not determined")
+        unbound(rep, i, "another minimum")
+        flagged.append(i)
+    return flagged
 
 
 def format_report(rep: dict[str, Any], start: np.ndarray, specs) -> str:

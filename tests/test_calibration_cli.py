@@ -228,3 +228,54 @@ def test_cli_bounds_narrow_the_fit_range(tmp_path):
     with pytest.raises(ValueError, match=r"cohesion_MPa = 50.0 MPa is out of range: allowed"):
         cli.main_calibrate(cli.parse_args(_argv(out, "--bounds", "cohesion_MPa=5:40",
                                                 "--start", "cohesion_MPa=50")))
+
+
+def test_cli_search_stage_records_and_resumes(tmp_path, capsys):
+    """`--search G`: CMA-ES generations from the start, the fit starts at its best point;
+    fit.json records the search, a rerun with --resume draws nothing new."""
+    out = tmp_path / "fit"
+    base = ("--iterations", "0", "--search", "2", "--search-population", "4", "--no-figures",
+            "--start", "cohesion_MPa=12")
+    assert cli.main_calibrate(cli.parse_args(_argv(out, *base))) == 0
+    res = json.loads((out / "fit.json").read_text())
+    printed = capsys.readouterr().out
+    s = res["search"]
+    assert s["generations"] == 2 and s["evaluations"] == 1 + 2 * 4
+    assert len(s["history"]["best_loss"]) == 3 and s["loss"] <= s["history"]["best_loss"][0]
+    assert res["loss"] == pytest.approx(s["loss"], rel=1e-9)  # zero iterations from its point
+    assert res["screened_start"] == pytest.approx(s["values"], rel=1e-12)
+    assert "search generation 2" in printed and "screened starts" not in printed
+    assert (out / "search_state.pkl").exists()
+    (out / "fit_state.json").unlink()  # the search itself resumes: no new run is drawn
+    assert cli.main_calibrate(cli.parse_args(_argv(out, *base, "--resume"))) == 0
+    assert "search generation" not in capsys.readouterr().out
+    again = json.loads((out / "fit.json").read_text())["search"]
+    assert again["z"] == s["z"] and again["evaluations"] == s["evaluations"]
+
+
+@pytest.mark.parametrize("opt, value", [("--search", "-1"), ("--search-population", "1"),
+                                        ("--spread", "0.0")])
+def test_cli_search_options_out_of_range(tmp_path, opt, value):
+    with pytest.raises(ValueError, match=f"^{opt} = {value} is out of range: allowed"):
+        cli.main_calibrate(cli.parse_args(_argv(tmp_path / "f", opt, value)))
+
+
+def test_cli_search_restarts_double_the_population(tmp_path, capsys):
+    """`--search G --multi-start K`: each restart searches again from the start with the next
+    seed and twice the population, until a fit reaches the stated noise."""
+    out = tmp_path / "fit"
+    base = ("--iterations", "0", "--search", "1", "--search-population", "4", "--multi-start",
+            "2", "--no-figures", "--start", "cohesion_MPa=12")
+    assert cli.main_calibrate(cli.parse_args(_argv(out, *base, "--noise-mpa", "0.05"))) == 0
+    res = json.loads((out / "fit.json").read_text())
+    printed = capsys.readouterr().out
+    assert len(res["multi_start"]) == 2  # neither zero-iteration fit reaches 0.05 MPa
+    assert "search 0: " in printed and "generations of 4" in printed
+    assert "search 1: " in printed and "generations of 8" in printed
+    assert (out / "search_state.pkl.start1").exists() and (out / "fit_state.json.start1").exists()
+    best = min(res["multi_start"], key=lambda m: m["loss"])
+    assert res["search"]["values"] == pytest.approx(best["start"], rel=1e-12)
+    out2 = tmp_path / "fit2"  # a noise the first fit reaches: no restart
+    assert cli.main_calibrate(cli.parse_args(_argv(out2, *base, "--noise-mpa", "50"))) == 0
+    assert len(json.loads((out2 / "fit.json").read_text())["multi_start"]) == 1
+    assert "1 start(s) not needed" in capsys.readouterr().out

@@ -95,3 +95,26 @@ def test_a_point_off_the_minimum_gets_no_interval():
     assert rep["gauss_newton_step_sigma"][0] > report.GN_STEP_MAX
     assert rep["interval"][0] is None and "not at a minimum" in rep["flags"][0]
     assert any("not a stationary point" in w for w in rep["warnings"])
+
+
+def test_another_point_that_fits_as_well_unbounds_the_parameter():
+    """A linear least-squares model plus a second basin: a point outside parameter 0's
+    interval whose loss is within level^2 (chi^2 scale) of the fit flags it, one above does
+    not, and parameter 1 (inside its interval at both points) keeps its interval."""
+    specs = transforms.specs(["cohesion_MPa", "tensile_strength_MPa"])
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((40, 2)) * [1.0, 0.5]
+    b = A @ np.array([2.7, 2.5]) + 0.01 * rng.standard_normal(40)
+    z_min = np.linalg.lstsq(A, b, rcond=None)[0]
+    r = A @ z_min - b
+    rep = report.uncertainty(specs, z_min, r, A)
+    iv0 = rep["interval"][0]
+    far = transforms.from_latent_np(specs, z_min) * [1.5, 1.0]  # outside interval 0 only
+    assert far[0] > iv0[1] and rep["interval"][1][0] <= far[1] <= rep["interval"][1][1]
+    per_chi2 = rep["covariance_scale"]  # loss of one unit of chi^2
+    high = report.other_minima(rep, far[None], np.array([rep["chi2"] + 9.5 * per_chi2]))
+    assert high == [] and rep["interval"][0] == iv0
+    near = report.other_minima(rep, far[None], np.array([rep["chi2"] + 8.5 * per_chi2]))
+    assert near == [0] and rep["interval"][0] is None and "another minimum" in rep["flags"][0]
+    assert rep["interval"][1] is not None
+    assert any("more than one minimum" in w for w in rep["warnings"])

@@ -1,0 +1,141 @@
+"""A global first stage for a fit: CMA-ES over the latent coordinate, derivative-free.
+
+Past a curve's main drop the loss of a flawed specimen is a sequence of crack events: along
+every segment measured on the twins it has several local minima, and the truth sits in a
+pit a few per cent wide (docs/calibration.md). A local method (Levenberg-Marquardt) from a
+start 20-30 % off ends in whichever minimum is nearest. CMA-ES (the evolution strategy of
+Hansen & Ostermeier, here the `cmaes` library) samples a population around a mean, moves the
+mean to the better half and adapts the sampling covariance: a population of a few spread
+runs sees the loss on the scale of its spread, not the crack events between neighbouring
+points, and the covariance follows the correlated valleys (cohesion against softening
+threshold, log10 k against m). Only forward runs are needed (no tangents), and each
+generation's state is saved, so that a stopped search continues where it was.
+
+`cma_search(loss, z0, ...)` returns the best point evaluated; the fit then starts there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import pickle
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+__all__ = ["SearchResult", "cma_search", "default_population"]
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchResult:
+    """Outcome of a search: best latent point `z` (P,) and its `loss`, evaluation count,
+    generations run, why it ended (`message`), per generation the best loss so far, the
+    generation's median loss and the RMS latent spread of its samples; and every evaluated
+    point (`points` (E, P) latent, `losses` (E,)): where else the loss is low."""
+
+    z: np.ndarray
+    loss: float
+    evaluations: int
+    generations: int
+    message: str
+    history: dict[str, list[float]]
+    points: np.ndarray
+    losses: np.ndarray
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"z": self.z.tolist(), "loss": self.loss, "evaluations": self.evaluations,
+                "generations": self.generations, "message": self.message,
+                "history": self.history, "points": self.points.tolist(),
+                "losses": self.losses.tolist()}
+
+
+def default_population(n_params: int) -> int:
+    """CMA-ES's default population 4 + floor(3 ln P) (8 for 4 parameters)."""
+    return 4 + int(3 * math.log(n_params))
+
+
+def _finite(value: float, worst: float) -> float:
+    """A non-finite loss ranked behind every finite one (CMA-ES needs an ordering)."""
+    return value if math.isfinite(value) else 10.0 * max(worst, 1.0)
+
+
+def _save(path, payload: dict[str, Any]) -> None:
+    tmp = f"{path}.tmp"
+    with open(tmp, "wb") as fh:
+        pickle.dump(payload, fh)
+    os.replace(tmp, path)
+
+
+def cma_search(loss: Callable[[np.ndarray], float], z0: np.ndarray, *, sigma: float = 0.3,
+               generations: int = 20, population: int | None = None, seed: int = 0,
+               state_file: str | os.PathLike | None = None, resume: bool = False,
+               callback: Callable[[int, dict[str, Any]], None] | None = None) -> SearchResult:
+    """Minimise `loss(z)` (z (P,) latent, one forward run per call) by CMA-ES from mean `z0`.
+
+    `sigma`: initial sampling step in latent units (0.3 ~ 30 % of a log-scaled parameter, the
+    size of the start errors it is meant to remove); `generations` x `population` (default
+    `default_population(P)`) runs at most, fewer when the library's stopping tests (flat
+    losses or a collapsed step) end it first. The start itself is evaluated first and counts
+    as a candidate. `state_file` (pickle, written atomically after every generation) with
+    `resume=True` continues a stopped search with the same samples (up to the round-off of
+    the saved covariance). `callback(g, info)`
+    after each generation: best loss, best values are the caller's to print.
+    """
+    import cmaes
+
+    if generations < 0:
+        raise ValueError(f"generations = {generations} is out of range: allowed >= 0")
+    if not sigma > 0:
+        raise ValueError(f"sigma = {sigma} is out of range: allowed > 0")
+    z0 = np.asarray(z0, np.float64)
+    pop = population or default_population(z0.size)
+    if pop < 2:
+        raise ValueError(f"population = {pop} is out of range: allowed >= 2")
+    if resume and state_file is not None and os.path.exists(state_file):
+        with open(state_file, "rb") as fh:
+            st = pickle.load(fh)
+    else:
+        first = float(loss(z0))
+        st = {"es": cmaes.CMA(mean=z0.copy(), sigma=sigma, population_size=pop, seed=seed),
+              "best_z": z0, "best_loss": first, "evaluations": 1, "generation": 0,
+              "points": [z0], "losses": [first],
+              "message": "generation limit",
+              "history": {"best_loss": [first], "median_loss": [first], "spread": [sigma]}}
+    es = st["es"]
+    while st["generation"] < generations:
+        if es.should_stop():
+            st["message"] = "converged: the population's losses or steps collapsed"
+            break
+        # the library's pickle does not keep its random state: a seed per generation makes a
+        # resumed search draw the samples the uninterrupted one would
+        es.reseed_rng(seed * 1_000_003 + st["generation"])
+        sols = []
+        worst = max((v for v in st["history"]["median_loss"] if math.isfinite(v)), default=1.0)
+        for _ in range(es.population_size):
+            z = es.ask()
+            value = float(loss(z))
+            st["evaluations"] += 1
+            st["points"].append(np.asarray(z, np.float64))
+            st["losses"].append(value)
+            if value < st["best_loss"]:
+                st["best_loss"], st["best_z"] = value, np.asarray(z, np.float64)
+            sols.append((z, _finite(value, worst)))
+        es.tell(sols)
+        st["generation"] += 1
+        h = st["history"]
+        h["best_loss"].append(st["best_loss"])
+        h["median_loss"].append(float(np.median([v for _, v in sols])))
+        zs = np.stack([z for z, _ in sols])
+        h["spread"].append(float(np.sqrt(np.mean(np.var(zs, axis=0)))))
+        if state_file is not None:
+            _save(state_file, st)
+        if callback is not None:
+            callback(st["generation"], {"loss": st["best_loss"], "z": st["best_z"],
+                                        "median_loss": h["median_loss"][-1],
+                                        "spread": h["spread"][-1]})
+    return SearchResult(np.asarray(st["best_z"]), float(st["best_loss"]), st["evaluations"],
+                        st["generation"], st["message"],
+                        {k: list(v) for k, v in st["history"].items()},
+                        np.stack(st["points"]), np.asarray(st["losses"], np.float64))

@@ -1,0 +1,124 @@
+"""Where the fits of `rocksph calibrate` start: the screening, the CMA-ES search
+(`calibration.search`) and the restarts (`--multi-start`); the fit loop is `calibration.fit`.
+
+* no search: the best of `--screen` random starts, then one fit (`--multi-start K`: fits
+  from it and K - 1 random perturbations of it, in order);
+* `--search G`: G generations of CMA-ES from the start, one fit from the search's best point;
+  `--multi-start K` restarts the whole stage up to K times, each search with the next seed
+  and twice the population (IPOP-CMA-ES), so that a restart explores more broadly.
+
+With `good_enough` (the stated noise's misfit test), the first fit it accepts ends the
+restarts. Measured on the tiny twin (docs/calibration.md): fits from the K best screened
+starts recover fewer starts than perturbations of the best.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+__all__ = ["Fits", "run_fits"]
+
+
+class Fits(NamedTuple):
+    """What `run_fits` did: the best FitResult by loss, every fit, the best fit's start
+    (latent), its search record (or None), and every point evaluated by the searches and
+    the fits: values (E, P) in user units, losses (E,) (for `report.other_minima`)."""
+
+    best: Any
+    results: list
+    start: np.ndarray
+    search: dict | None
+    values: np.ndarray
+    losses: np.ndarray
+
+
+def _fits(problem, best, results, start, search, records) -> Fits:
+    vals = [np.asarray(r.history["values"], np.float64).reshape(-1, len(problem.names))
+            for r in results]
+    losses = [np.asarray(r.history["loss"], np.float64) for r in results]
+    for rec in records:
+        if rec is not None:
+            vals.append(np.stack([problem.values(z) for z in rec["points"]]))
+            losses.append(np.asarray(rec["losses"], np.float64))
+    return Fits(best, results, start, search, np.concatenate(vals), np.concatenate(losses))
+
+
+def _search(args, problem, z0, out: Path, k: int) -> tuple[np.ndarray, dict]:
+    """Restart k of the CMA-ES stage from z0: (best point, search record with values)."""
+    from calibration import search
+
+    names = problem.names
+    pop = (args.search_population or search.default_population(len(names))) * 2 ** k
+
+    def progress(g: int, info: dict) -> None:
+        vals = ", ".join(f"{n}={v:.5g}" for n, v in zip(names, problem.values(info["z"]),
+                                                         strict=True))
+        print(f"  search generation {g}: best loss {info['loss']:.4e} (median "
+              f"{info['median_loss']:.4e}, spread {info['spread']:.3f})  {vals}", flush=True)
+
+    res = search.cma_search(lambda z: float(np.sum(problem.residuals(z) ** 2)), z0,
+                            sigma=args.spread, generations=args.search, population=pop,
+                            seed=args.seed + k, state_file=out / _suffix("search_state.pkl", k),
+                            resume=args.resume, callback=progress)
+    print(f"search {k}: {res.message} after {res.generations} generations of {pop}, "
+          f"{res.evaluations} runs: loss {res.history['best_loss'][0]:.4e} -> {res.loss:.4e}; "
+          "fitting from its best point")
+    values = dict(zip(names, problem.values(res.z).tolist(), strict=True))
+    return res.z, {**res.as_dict(), "population": pop, "values": values}
+
+
+def _suffix(name: str, k: int) -> str:
+    return name if k == 0 else f"{name}.start{k}"
+
+
+def _screened(args, problem, z0) -> np.ndarray:
+    from calibration import fit
+
+    cands = fit.random_starts(z0, args.screen, args.spread, args.seed + 1000)
+    losses = [float(np.sum(problem.residuals(c) ** 2)) for c in cands]
+    print("screened starts: loss " + ", ".join(f"{v:.4g}" for v in losses)
+          + f"; fitting from start {int(np.argmin(losses))}")
+    return cands[int(np.argmin(losses))]
+
+
+def run_fits(args, problem, z0, out: Path, fit_kwargs: dict[str, Any],
+             good_enough: Callable | None = None) -> Fits:
+    """The fits of the module docstring from latent z0."""
+    from calibration import fit
+
+    if args.search > 0:
+        results, starts, searches = [], [], []
+        for k in range(args.multi_start):
+            state = out / _suffix("fit_state.json", k)
+            if args.resume and state.exists():  # the fit itself resumes from its state
+                zk, rec = z0, None
+            else:
+                zk, rec = _search(args, problem, z0, out, k)
+            results.append(fit.fit(problem, zk, state_file=state, **fit_kwargs))
+            starts.append(zk)
+            searches.append(rec)
+            if good_enough is not None and good_enough(results[-1]):
+                break
+        _report_unused(len(results), args.multi_start)
+        i = min(range(len(results)), key=lambda j: results[j].loss)
+        return _fits(problem, results[i], results, starts[i], searches[i], searches)
+    if args.screen > 1 and not (args.resume and (out / "fit_state.json").exists()):
+        z0 = _screened(args, problem, z0)
+    if args.multi_start == 1:
+        best = fit.fit(problem, z0, state_file=out / "fit_state.json", **fit_kwargs)
+        return _fits(problem, best, [best], z0, None, [])
+    starts = fit.random_starts(z0, args.multi_start, args.spread, args.seed)
+    best, results = fit.multi_start(problem, starts, state_file=out / "fit_state.json",
+                                    good_enough=good_enough, **fit_kwargs)
+    _report_unused(len(results), len(starts))
+    return _fits(problem, best, results, z0, None, [])
+
+
+def _report_unused(done: int, planned: int) -> None:
+    if done < planned:
+        print(f"multi-start: fit {done} reached the stated noise; {planned - done} start(s) "
+              "not needed")

@@ -1,0 +1,69 @@
+"""The CMA-ES first stage (calibration.search): finds the global minimum of a rugged loss
+where a local descent stops in the nearest pit, resumes identically, ranks NaN losses last."""
+
+import math
+
+import numpy as np
+import pytest
+
+from calibration import search
+
+pytest.importorskip("cmaes")
+
+
+def rugged(z: np.ndarray) -> float:
+    """A quadratic bowl (minimum at 0) with ripples of 0.1 latent wavelength: a local minimum
+    every 0.1 out to |z| ~ 0.25 along each axis, like the crack events of a post-peak curve."""
+    z = np.asarray(z, np.float64)
+    return float(np.sum(z * z) + 0.008 * np.sum(1.0 - np.cos(2 * np.pi * z / 0.1)))
+
+
+def local_descent(f, z, step=1e-3, iters=2000):
+    """Gradient descent with central differences: stops in the nearest ripple."""
+    z = np.array(z, np.float64)
+    for _ in range(iters):
+        g = np.array([(f(z + step * e) - f(z - step * e)) / (2 * step) for e in np.eye(z.size)])
+        z -= 1e-3 * g
+    return z
+
+
+def test_cma_search_crosses_the_ripples_that_stop_a_local_descent():
+    z0 = np.array([0.3, -0.25, 0.28, -0.22])  # a 20-30 % start in latent units
+    z_local = local_descent(rugged, z0)
+    assert np.max(np.abs(z_local)) > 0.15  # stuck far from the minimum
+    res = search.cma_search(rugged, z0, sigma=0.3, generations=60, seed=0)
+    assert np.max(np.abs(res.z)) < 0.05  # in the global pit (ripple half-width 0.05)
+    assert res.loss < rugged(z_local)
+    assert res.evaluations <= 1 + 60 * search.default_population(4)
+    assert res.history["best_loss"] == sorted(res.history["best_loss"], reverse=True)
+
+
+def test_cma_search_resumes_with_the_same_samples(tmp_path):
+    f = tmp_path / "search_state.pkl"
+    z0 = np.array([0.3, -0.2])
+    full = search.cma_search(rugged, z0, generations=12, seed=3)
+    part = search.cma_search(rugged, z0, generations=5, seed=3, state_file=f)
+    assert part.generations == 5 and f.exists()
+    done = search.cma_search(rugged, z0, generations=12, seed=3, state_file=f, resume=True)
+    # the library saves the covariance as one triangle: identical up to its round-off
+    np.testing.assert_allclose(done.z, full.z, rtol=0, atol=1e-9)  # latent units
+    assert done.evaluations == full.evaluations
+    for key in full.history:
+        np.testing.assert_allclose(done.history[key], full.history[key], rtol=1e-9, atol=0)
+
+
+def test_nan_losses_rank_last_and_never_win():
+    def holed(z):  # NaN on half of the space, the minimum in the finite half
+        return math.nan if z[0] < 0 else float((z[0] - 0.2) ** 2 + z[1] ** 2)
+
+    res = search.cma_search(holed, np.array([0.1, 0.1]), sigma=0.3, generations=30, seed=1)
+    assert math.isfinite(res.loss)
+    assert abs(res.z[0] - 0.2) < 0.02 and abs(res.z[1]) < 0.02
+
+
+@pytest.mark.parametrize("kw, field", [({"generations": -1}, "generations"),
+                                       ({"sigma": 0.0}, "sigma"),
+                                       ({"population": 1}, "population")])
+def test_bad_settings_name_the_field(kw, field):
+    with pytest.raises(ValueError, match=f"^{field} = .* out of range: allowed"):
+        search.cma_search(rugged, np.zeros(2), **kw)
