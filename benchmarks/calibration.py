@@ -19,6 +19,8 @@ Scenes:
   strain (~800 particles, issue 17).
 
 --quick: the tiny scene, 3 starts. Wall times depend on the machine's load: quote them with it.
+Other settings of calibrate through --calibrate-args, e.g. the global first stage:
+`--calibrate-args "--search 20 --search-population 16"` (docs/calibration.md).
 
     python benchmarks/calibration.py --scenes tiny --line-scan=-5.53,38.1,1.59,-63.1
 
