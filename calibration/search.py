@@ -56,9 +56,12 @@ def default_population(n_params: int) -> int:
     return 4 + int(3 * math.log(n_params))
 
 
-def _finite(value: float, worst: float) -> float:
-    """A non-finite loss ranked behind every finite one (CMA-ES needs an ordering)."""
-    return value if math.isfinite(value) else 10.0 * max(worst, 1.0)
+def _ranked(values: list[float]) -> list[float]:
+    """The generation's losses with each non-finite one put behind every finite one (CMA-ES
+    needs an ordering)."""
+    finite = [v for v in values if math.isfinite(v)]
+    behind = 10.0 * max(max(finite, default=1.0), 1.0)
+    return [v if math.isfinite(v) else behind for v in values]
 
 
 def _save(path, payload: dict[str, Any]) -> None:
@@ -80,8 +83,9 @@ def cma_search(loss: Callable[[np.ndarray], float], z0: np.ndarray, *, sigma: fl
     losses or a collapsed step) end it first. The start itself is evaluated first and counts
     as a candidate. `state_file` (pickle, written atomically after every generation) with
     `resume=True` continues a stopped search with the same samples (up to the round-off of
-    the saved covariance). `callback(g, info)`
-    after each generation: best loss, best values are the caller's to print.
+    the saved covariance). `callback(g, info)` runs after each generation g with the best
+    loss and point so far and the generation's median loss and sample spread. A non-finite
+    loss is ranked behind every finite one (and never becomes the best point).
     """
     import cmaes
 
@@ -99,7 +103,8 @@ def cma_search(loss: Callable[[np.ndarray], float], z0: np.ndarray, *, sigma: fl
     else:
         first = float(loss(z0))
         st = {"es": cmaes.CMA(mean=z0.copy(), sigma=sigma, population_size=pop, seed=seed),
-              "best_z": z0, "best_loss": first, "evaluations": 1, "generation": 0,
+              "best_z": z0, "best_loss": first if math.isfinite(first) else math.inf,
+              "evaluations": 1, "generation": 0,
               "points": [z0], "losses": [first],
               "message": "generation limit",
               "history": {"best_loss": [first], "median_loss": [first], "spread": [sigma]}}
@@ -111,24 +116,24 @@ def cma_search(loss: Callable[[np.ndarray], float], z0: np.ndarray, *, sigma: fl
         # the library's pickle does not keep its random state: a seed per generation makes a
         # resumed search draw the samples the uninterrupted one would
         es.reseed_rng(seed * 1_000_003 + st["generation"])
-        sols = []
-        worst = max((v for v in st["history"]["median_loss"] if math.isfinite(v)), default=1.0)
+        zs, values = [], []
         for _ in range(es.population_size):
-            z = es.ask()
+            z = np.asarray(es.ask(), np.float64)
             value = float(loss(z))
+            zs.append(z)
+            values.append(value)
             st["evaluations"] += 1
-            st["points"].append(np.asarray(z, np.float64))
+            st["points"].append(z)
             st["losses"].append(value)
-            if value < st["best_loss"]:
-                st["best_loss"], st["best_z"] = value, np.asarray(z, np.float64)
-            sols.append((z, _finite(value, worst)))
+            if value < st["best_loss"]:  # False for NaN
+                st["best_loss"], st["best_z"] = value, z
+        sols = list(zip(zs, _ranked(values), strict=True))
         es.tell(sols)
         st["generation"] += 1
         h = st["history"]
         h["best_loss"].append(st["best_loss"])
         h["median_loss"].append(float(np.median([v for _, v in sols])))
-        zs = np.stack([z for z, _ in sols])
-        h["spread"].append(float(np.sqrt(np.mean(np.var(zs, axis=0)))))
+        h["spread"].append(float(np.sqrt(np.mean(np.var(np.stack(zs), axis=0)))))
         if state_file is not None:
             _save(state_file, st)
         if callback is not None:

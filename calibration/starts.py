@@ -94,9 +94,10 @@ def run_fits(args, problem, z0, out: Path, fit_kwargs: dict[str, Any],
         results, starts, searches = [], [], []
         for k in range(args.multi_start):
             state = out / _suffix("fit_state.json", k)
-            if args.resume and state.exists():  # the fit itself resumes from its state
-                zk, rec = z0, None
-            else:
+            if args.resume and state.exists() and not (
+                    out / _suffix("search_state.pkl", k)).exists():
+                zk, rec = z0, None  # the fit resumes from its own state
+            else:  # a finished search is read back (no new runs), a stopped one continues
                 zk, rec = _search(args, problem, z0, out, k)
             results.append(fit.fit(problem, zk, state_file=state, **fit_kwargs))
             starts.append(zk)

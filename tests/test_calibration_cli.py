@@ -246,11 +246,14 @@ def test_cli_search_stage_records_and_resumes(tmp_path, capsys):
     assert res["screened_start"] == pytest.approx(s["values"], rel=1e-12)
     assert "search generation 2" in printed and "screened starts" not in printed
     assert (out / "search_state.pkl").exists()
-    (out / "fit_state.json").unlink()  # the search itself resumes: no new run is drawn
-    assert cli.main_calibrate(cli.parse_args(_argv(out, *base, "--resume"))) == 0
-    assert "search generation" not in capsys.readouterr().out
-    again = json.loads((out / "fit.json").read_text())["search"]
-    assert again["z"] == s["z"] and again["evaluations"] == s["evaluations"]
+    for gone in ((), ("fit_state.json",)):  # the fit resumes, or the fit starts again
+        for name in gone:
+            (out / name).unlink()
+        assert cli.main_calibrate(cli.parse_args(_argv(out, *base, "--resume"))) == 0
+        assert "search generation" not in capsys.readouterr().out  # no new sample drawn
+        again = json.loads((out / "fit.json").read_text())
+        assert again["search"]["z"] == s["z"] and again["search"]["points"] == s["points"]
+        assert again["loss"] == pytest.approx(res["loss"], rel=1e-12)
 
 
 @pytest.mark.parametrize("opt, value", [("--search", "-1"), ("--search-population", "1"),

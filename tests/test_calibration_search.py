@@ -56,9 +56,10 @@ def test_nan_losses_rank_last_and_never_win():
     def holed(z):  # NaN on half of the space, the minimum in the finite half
         return math.nan if z[0] < 0 else float((z[0] - 0.2) ** 2 + z[1] ** 2)
 
-    res = search.cma_search(holed, np.array([0.1, 0.1]), sigma=0.3, generations=30, seed=1)
-    assert math.isfinite(res.loss)
-    assert abs(res.z[0] - 0.2) < 0.02 and abs(res.z[1]) < 0.02
+    for z0 in ([0.1, 0.1], [-0.1, 0.1]):  # a finite start, and a NaN one
+        res = search.cma_search(holed, np.array(z0), sigma=0.3, generations=30, seed=1)
+        assert math.isfinite(res.loss) and np.isnan(res.losses).any()
+        assert abs(res.z[0] - 0.2) < 0.02 and abs(res.z[1]) < 0.02
 
 
 @pytest.mark.parametrize("kw, field", [({"generations": -1}, "generations"),
