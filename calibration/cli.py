@@ -206,6 +206,10 @@ def main_calibrate(args: argparse.Namespace) -> int:
                            args.noise_mpa, len(specs))
     report.other_minima(rep, fits_done.values, fits_done.losses)
     prof = _profile(args, problem, best.z, rep, specs)
+    if prof is not None:  # the refitted points: where else the loss is as low
+        from calibration import profile as profiling
+
+        report.other_minima(rep, *profiling.points(prof))
     info = analysis.analyse(problem, best.z)
     # one uncertainty everywhere: the report's (latent coordinate; NaN -> null where unbounded)
     sd = [math.nan if s is None else s for s in rep["std"]]

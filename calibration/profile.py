@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Pinned", "profile", "worst_parameter", "format_profile", "DEFAULT_OFFSETS",
+__all__ = ["Pinned", "profile", "points", "worst_parameter", "format_profile", "DEFAULT_OFFSETS",
            "DEFAULT_STEPS", "REFIT_ITERATIONS"]
 
 # latent steps of the pinned parameter, each side (a latent unit is ~ a relative change for
@@ -140,6 +140,14 @@ def profile(problem, z_best: np.ndarray, index: int, chi2_min: float, dof: int, 
     return {"name": problem.names[index], "index": int(index), "level": level,
             "best": float(problem.values(z_best)[index]), "rows": rows,
             "interval": [lo, hi], "unbounded": None in ends}
+
+
+def points(prof: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """The profile's refitted points: values (R, P) in user units (the pinned value at its
+    index among the others) and their chi^2 (R,), for `report.other_minima`."""
+    i = prof["index"]
+    vals = [[*r["others"][:i], r["value"], *r["others"][i:]] for r in prof["rows"]]
+    return np.asarray(vals, np.float64), np.asarray([r["chi2"] for r in prof["rows"]])
 
 
 def format_profile(prof: dict[str, Any], unit: str = "") -> list[str]:

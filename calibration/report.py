@@ -23,10 +23,10 @@ A parameter's interval is reported as unbounded (None) with a warning when
   delta = -(J^T J)^-1 J^T r, moves it by more than GN_STEP_MAX of its own sigma (a fit that
   stalled on a rough loss or stopped at the iteration limit: the interval would be centred on a
   point that is not the minimum of the model it is computed from);
-* another evaluated point (a search's samples, another restart's fit) lies outside its
-  interval and fits the curve as well: loss within level^2 of the fit's in the same chi^2
-  scale (`other_minima`, the likelihood-ratio region at that level reaches beyond the Laplace
-  interval: the data have more than one minimum).
+* another evaluated point (a search's samples, another restart's fit, a profile's refits)
+  lies outside its interval and fits the curve as well: loss within level^2 of the fit's in
+  the same chi^2 scale (`other_minima`, the likelihood-ratio region at that level reaches
+  beyond the Laplace interval: the data have more than one minimum).
 
 `combinations` lists the right singular vectors of the Jacobian in the coordinates a user reads
 (d ln x for a positive parameter, d x for one already logarithmic, e.g. log10 k), each with the

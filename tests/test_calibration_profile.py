@@ -109,3 +109,30 @@ def test_worst_parameter_prefers_flagged_then_relative_std():
     assert profile.worst_parameter(rep) == 2  # 20 % beats 5 % and 10 %
     rep["flags"][1] = ["|corr| > 0.99"]
     assert profile.worst_parameter(rep) == 1
+
+
+def test_profile_points_are_the_refitted_points_and_raise_no_false_alarm():
+    """`profile.points` puts the pinned value back among the others: each row's chi^2 is the
+    loss at its point. On a linear model the Laplace interval is exact, so no profile point
+    inside the 3-sigma likelihood region lies outside it: `report.other_minima` flags none."""
+    from calibration import report
+
+    A, b = _data()
+    pb = Linear(A, b)
+    z_hat, *_ = np.linalg.lstsq(A, b, rcond=None)
+    r = pb.residuals(z_hat)
+    chi2, dof = float(r @ r), A.shape[0] - 3
+    sd = np.sqrt(chi2 / dof * np.linalg.inv(A.T @ A)[2, 2])
+    prof = profile.profile(pb, z_hat, 2, chi2, dof, offsets=np.array([-4, -2.9, 2.9, 4]) * sd)
+    vals, chi2s = profile.points(prof)
+    assert vals.shape == (4, 3)
+    for v, c in zip(vals, chi2s, strict=True):
+        assert float(np.sum(pb.residuals(v) ** 2)) == pytest.approx(c, rel=1e-9)
+    scale = chi2 / dof
+    iv = [[z - 3 * s, z + 3 * s] for z, s in zip(
+        z_hat, np.sqrt(np.diag(scale * np.linalg.inv(A.T @ A))), strict=True)]
+    rep = {"names": list(pb.names), "units": ["", "", ""], "interval": iv, "level": 3.0,
+           "chi2": chi2, "covariance_scale": scale, "std": [1.0] * 3, "flags": [[], [], []],
+           "warnings": []}
+    assert report.other_minima(rep, vals, chi2s) == []
+    assert rep["warnings"] == []
