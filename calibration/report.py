@@ -26,7 +26,7 @@ A parameter's interval is reported as unbounded (None) with a warning when
 * another evaluated point (a search's samples, another restart's fit, a profile's refits)
   lies outside its interval and fits the curve as well: loss within level^2 of the fit's in
   the same chi^2 scale (`other_minima`, the likelihood-ratio region at that level reaches
-  beyond the Laplace interval: the data have more than one minimum).
+  beyond the Laplace interval: another minimum, or a loss far from quadratic).
 
 `combinations` lists the right singular vectors of the Jacobian in the coordinates a user reads
 (d ln x for a positive parameter, d x for one already logarithmic, e.g. log10 k), each with the
@@ -215,8 +215,9 @@ def other_minima(rep: dict[str, Any], values: np.ndarray, losses: np.ndarray) ->
         rep["warnings"].append(
             f"{name}: an evaluated point with {name} = {values[k, i]:.5g} {unit}, outside its "
             f"interval [{iv[0]:.5g}, {iv[1]:.5g}], fits the curve as well (delta chi^2 "
-            f"{dchi2[k]:+.3g} <= {rep['level'] ** 2:g}): the data have more than one minimum; "
-            "its interval is not determined")
+            f"{dchi2[k]:+.3g} <= {rep['level'] ** 2:g}): the likelihood region reaches beyond "
+            "the Laplace interval (another minimum, or a loss far from quadratic); its "
+            "interval is not determined")
         unbound(rep, i, "another minimum")
         flagged.append(i)
     return flagged

@@ -117,4 +117,4 @@ def test_another_point_that_fits_as_well_unbounds_the_parameter():
     near = report.other_minima(rep, far[None], np.array([rep["chi2"] + 8.5 * per_chi2]))
     assert near == [0] and rep["interval"][0] is None and "another minimum" in rep["flags"][0]
     assert rep["interval"][1] is not None
-    assert any("more than one minimum" in w for w in rep["warnings"])
+    assert any("reaches beyond the Laplace interval" in w for w in rep["warnings"])
