@@ -60,7 +60,7 @@ def _search(args, problem, z0, out: Path, k: int) -> tuple[np.ndarray, dict]:
         print(f"  search generation {g}: best loss {info['loss']:.4e} (median "
               f"{info['median_loss']:.4e}, spread {info['spread']:.3f})  {vals}", flush=True)
 
-    res = search.cma_search(lambda z: float(np.sum(problem.residuals(z) ** 2)), z0,
+    res = search.cma_search(lambda z: _loss(problem, z), z0,
                             sigma=args.spread, generations=args.search, population=pop,
                             seed=args.seed + k, state_file=out / _suffix("search_state.pkl", k),
                             resume=args.resume, callback=progress)
@@ -71,6 +71,11 @@ def _search(args, problem, z0, out: Path, k: int) -> tuple[np.ndarray, dict]:
     return res.z, {**res.as_dict(), "population": pop, "values": values}
 
 
+def _loss(problem, z) -> float:
+    """The fit's loss at latent z from one forward run (sum of squared residuals)."""
+    return float(np.sum(problem.residuals(z) ** 2))
+
+
 def _suffix(name: str, k: int) -> str:
     return name if k == 0 else f"{name}.start{k}"
 
@@ -79,7 +84,7 @@ def _screened(args, problem, z0) -> np.ndarray:
     from calibration import fit
 
     cands = fit.random_starts(z0, args.screen, args.spread, args.seed + 1000)
-    losses = [float(np.sum(problem.residuals(c) ** 2)) for c in cands]
+    losses = [_loss(problem, c) for c in cands]
     print("screened starts: loss " + ", ".join(f"{v:.4g}" for v in losses)
           + f"; fitting from start {int(np.argmin(losses))}")
     return cands[int(np.argmin(losses))]
