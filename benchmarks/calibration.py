@@ -1,7 +1,7 @@
 """Twin recovery of `rocksph calibrate` from its defaults, over random 20-30 % starts.
 
-    python benchmarks/calibration.py [--quick] [--json] [--scenes tiny,issue] [--starts 8]
-                                     [--method lm|adam|lbfgs]
+    python benchmarks/calibration.py [--quick] [--json] [--scenes tiny,issue,joint]
+                                     [--starts 8] [--calibrate-args "--method lbfgs ..."]
 
 For each scene the target curve is the solver's own (`rocksph run`, written stress_strain.csv),
 then `rocksph calibrate` with its CLI defaults fits cohesion_MPa, softening_threshold,
@@ -16,7 +16,16 @@ Scenes:
 
 * tiny: the 126-particle 10 x 20 mm scene of calibration/make_synthetic.py (0.8 % strain);
 * issue: the 20 x 40 mm specimen, dx 1 mm, one 6 x 1 mm flaw at 30 deg, 1 m/s, to 1.5 %
-  strain (~800 particles, issue 17).
+  strain (~800 particles, issue 17);
+* joint: the tiny scene at two loading rates fitted together (`--joint`): platen 1 m/s (the
+  first curve, the reference rate of tensile_strength_MPa, 50 /s) and 0.1 m/s (5 /s), each
+  with its own noise (seeds 0 and 1). From one rate m is not determined (only the tensile
+  strength at that rate); the rate dependence of the strength separates it, so this scene's
+  summary counts m too. `--fit tensile_strength_MPa,weibull_m` fits the tensile pair alone
+  (cohesion and softening threshold held at the truth):
+
+    python benchmarks/calibration.py --scenes joint --fit tensile_strength_MPa,weibull_m
+        --calibrate-args "--search 15 --window auto"          (one command line)
 
 --quick: the tiny scene, 3 starts. Wall times depend on the machine's load: quote them with it.
 Other settings of calibrate through --calibrate-args, e.g. the global first stage:
@@ -58,9 +67,17 @@ ISSUE_SETS = (
 )
 
 
+# scene -> the overrides of each further curve of a joint fit (after the scene's own sets)
+JOINT_PARTS: dict[str, tuple[tuple[str, ...], ...]] = {
+    "joint": (("loading.platen_speed_m_s=0.1",),),
+}
+
+
 def scene_sets(name: str) -> tuple[str, ...]:
     from calibration import make_synthetic
 
+    if name == "joint":
+        return (*make_synthetic.TINY_SETS, "loading.platen_speed_m_s=1.0")
     return make_synthetic.TINY_SETS if name == "tiny" else ISSUE_SETS
 
 
@@ -89,26 +106,44 @@ def noisy_curve(clean: Path, out: Path, noise_mpa: float, seed: int = 0) -> Path
     return out
 
 
-def _target(scene: str, work: Path, noise_mpa: float) -> Path:
-    """The scene's noisy target curve (the run made once per work folder, then the noise)."""
+def _target(scene: str, work: Path, noise_mpa: float, part: int = 0) -> Path:
+    """The noisy target curve of the scene's curve `part` (0: the first; k: joint part k; the
+    run made once per work folder, then the noise, seed = part)."""
     from calibration import make_synthetic
     from rocksph_jax import cli as rocksph_cli
 
-    target = work / scene / "target"
+    sets = (*scene_sets(scene), *(JOINT_PARTS[scene][part - 1] if part else ()))
+    name = f"_{part}" if part else ""
+    target = work / scene / f"target{name}"
     if not (target / "stress_strain.csv").exists():
-        rocksph_cli.main(["run", str(make_synthetic.EXAMPLE), *_sets_argv(scene_sets(scene)),
+        rocksph_cli.main(["run", str(make_synthetic.EXAMPLE), *_sets_argv(sets),
                           "--out", str(target), "--quiet", "--no-figures", "--snapshots", "2"])
-    return noisy_curve(target / "stress_strain.csv", work / scene / "noisy.csv", noise_mpa)
+    return noisy_curve(target / "stress_strain.csv", work / scene / f"noisy{name}.csv",
+                       noise_mpa, seed=part)
+
+
+def _joint_argv(scene: str, work: Path, noise_mpa: float) -> list[str]:
+    """`--joint` options of the scene's further curves (none for a one-curve scene)."""
+    from calibration import make_synthetic
+
+    out = []
+    for k, extra in enumerate(JOINT_PARTS.get(scene, ()), start=1):
+        curve = _target(scene, work, noise_mpa, k)
+        out += ["--joint", ";".join([str(make_synthetic.EXAMPLE), str(curve), *extra])]
+    return out
 
 
 def run_scene(scene: str, n_starts: int, work: Path, extra: list[str],
-              noise_mpa: float = 0.0, stated_noise: bool = True) -> list[dict]:
+              noise_mpa: float = 0.0, stated_noise: bool = True,
+              names: tuple[str, ...] = NAMES) -> list[dict]:
+    """One fit of `names` per start (the other parameters stay at the truth, the case's)."""
     from calibration import make_synthetic
     from rocksph_jax import cli as rocksph_cli
 
     sets = scene_sets(scene)
     target = work / scene / "target"
     curve = _target(scene, work, noise_mpa)
+    joint = _joint_argv(scene, work, noise_mpa)
     rows = []
     truth = None
     for i, f in enumerate(random_factors(n_starts)):
@@ -120,22 +155,22 @@ def run_scene(scene: str, n_starts: int, work: Path, extra: list[str],
                               "--iterations", "0", "--screen", "1", "--no-figures",
                               "--out", str(probe), *_sets_argv(sets)])
             truth = json.loads((probe / "fit.json").read_text())["start"]
-        starts = [a for n, fi in zip(NAMES, f, strict=True)
+        starts = [a for n, fi in zip(NAMES, f, strict=True) if n in names
                   for a in ("--start", f"{n}={float(truth[n] * fi)!r}")]
         stated = ["--noise-mpa", repr(noise_mpa)] if noise_mpa > 0 and stated_noise else []
         t0 = time.perf_counter()
         rocksph_cli.main(["calibrate", str(make_synthetic.EXAMPLE), "--curve", str(curve),
-                          "--fit", ",".join(NAMES), *starts, *stated,
+                          "--fit", ",".join(names), *starts, *stated, *joint,
                           "--no-figures", "--out", str(out), *_sets_argv(sets), *extra])
         wall = time.perf_counter() - t0
         res = json.loads((out / "fit.json").read_text())
-        err = {n: res["parameters"][n] / truth[n] - 1.0 for n in NAMES}
+        err = {n: res["parameters"][n] / truth[n] - 1.0 for n in names}
         iv = res["interval_3sigma"]
-        cover = [iv[n] is None or iv[n][0] <= truth[n] <= iv[n][1] for n in NAMES]
+        cover = [iv[n] is None or iv[n][0] <= truth[n] <= iv[n][1] for n in names]
         rows.append({"scene": scene, "start": i, "factors": f.tolist(), "rel_error": err,
                      "status": res["status"], "iterations": res["iterations"],
                      "wall_s": wall, "covered": all(cover),
-                     "unbounded": [n for n in NAMES if iv[n] is None],
+                     "unbounded": [n for n in names if iv[n] is None],
                      "misfit_flagged": res["report"].get("misfit", {}).get("consistent") is False,
                      "particles": res["run"]["particles"], "n_steps": res["run"]["n_steps"]})
         print(_row(rows[-1]), flush=True)
@@ -204,7 +239,8 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _row(r: dict) -> str:
-    e = "  ".join(f"{100 * r['rel_error'][n]:+7.2f}" for n in NAMES)
+    e = "  ".join(f"{100 * r['rel_error'][n]:+7.2f}" if n in r["rel_error"] else f"{'-':>7}"
+                  for n in NAMES)
     return (f"{r['scene']:<6}{r['start']:>3}  {e}  {r['status']:<16}{r['iterations']:>4}"
             f"{r['wall_s']:>9.0f}  {'yes' if r['covered'] else 'NO':<4}"
             f"{','.join(u[:8] for u in r['unbounded']) or '-'}"
@@ -224,6 +260,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-stated-noise", action="store_true",
                     help="do not pass the target's noise to calibrate as --noise-mpa (the "
                          "misfit test; by default it is passed, as a lab states its noise)")
+    ap.add_argument("--fit", default=",".join(NAMES),
+                    help="the fitted parameters, a subset of " + ", ".join(NAMES) + " (the "
+                         "others stay at the truth)")
     ap.add_argument("--calibrate-args", default="",
                     help="extra `rocksph calibrate` options (default: none, the CLI defaults)")
     ap.add_argument("--line-scan", action="append", default=[], metavar="E1,E2,E3,E4",
@@ -234,9 +273,15 @@ def main(argv: list[str] | None = None) -> int:
                          "point of these relative errors (%%) (no fits)")
     args = ap.parse_args(argv)
     scenes = ["tiny"] if args.quick else args.scenes.split(",")
+    fit = tuple(n for n in NAMES if n in args.fit.split(","))
+    if not fit or len(fit) != len(args.fit.split(",")):
+        ap.error(f"--fit {args.fit!r}: allowed a comma list of {', '.join(NAMES)}")
     import jax
 
     jax.config.update("jax_enable_x64", True)  # every scene is float64
+    if (args.jacobian_check or args.line_scan) and scenes[0] in JOINT_PARTS:
+        ap.error(f"--scenes {scenes[0]}: --line-scan and --jacobian-check take a one-curve "
+                 "scene (tiny or issue)")
     if args.jacobian_check:
         res = jacobian_check(scenes[0], Path(args.work), args.noise_mpa,
                              _errors(args.jacobian_check, "--jacobian-check"))
@@ -254,11 +299,13 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for s in scenes:
         rows += run_scene(s, n, Path(args.work), args.calibrate_args.split(), args.noise_mpa,
-                          not args.no_stated_noise)
+                          not args.no_stated_noise, fit)
     for s in scenes:
         sub = [r for r in rows if r["scene"] == s]
-        ok = sum(all(abs(r["rel_error"][k]) < 0.05 for k in NAMES[:3]) for r in sub)
-        print(f"{s}: cohesion, softening threshold and tensile strength within 5 % in {ok} of "
+        # m counts only where two rates see it
+        names = [k for k in (NAMES if s in JOINT_PARTS else NAMES[:3]) if k in fit]
+        ok = sum(all(abs(r["rel_error"][k]) < 0.05 for k in names) for r in sub)
+        print(f"{s}: {', '.join(names)} within 5 % in {ok} of "
               f"{len(sub)} starts; intervals cover the truth in "
               f"{sum(r['covered'] for r in sub)} of {len(sub)}")
     if args.json:
