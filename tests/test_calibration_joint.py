@@ -20,9 +20,11 @@ from tests._materials_helpers import rock
 
 FAST = "loading.platen_speed_m_s=1.0"
 SLOW = "loading.platen_speed_m_s=0.1"
-START_M = 8.1  # 10 % off; from 20 % off (7.2) LM stalled at m = 8.38 (-6.9 %): the slow curve's
-# loss is rough on the scale of its crack events (docs/calibration.md, "Joint fits")
-START_SIGMA_MPA = 11.2  # -10 % (truth 12.47 MPa at 50 /s)
+# 24 % and 25 % off: LM alone stalls from 20 % off (m 7.2 -> 8.38): the slow curve's loss is
+# rough on the scale of its crack events; 12 generations of the CMA-ES first stage
+# (`--search`) bring it into the truth's basin (docs/calibration.md, "Joint fits")
+START_M = 6.8
+START_SIGMA_MPA = 15.6  # truth 12.47 MPa at 50 /s
 RATE_1_S = 1.0 / 0.02  # the first curve's axial strain rate: platen 1 m/s, 20 mm high
 
 
@@ -33,7 +35,7 @@ def _run(out, *extra):
     return out / "stress_strain.csv"
 
 
-@pytest.mark.slow  # 160 s on 2 loaded cores (the 2/1 m/s version: 107 s, same load)
+@pytest.mark.slow  # ~3 min on 2 quiet cores (73 search runs of both curves, then LM)
 def test_joint_two_rate_twin_recovers_m(tmp_path, capsys):
     fast, slow = _run(tmp_path / "fast", FAST), _run(tmp_path / "slow", SLOW)
     sets = [a for s in (*make_synthetic.TINY_SETS, FAST) for a in ("--set", s)]
@@ -42,7 +44,8 @@ def test_joint_two_rate_twin_recovers_m(tmp_path, capsys):
             "--joint", f"{make_synthetic.EXAMPLE};{slow};{SLOW}",
             "--fit", "tensile_strength_MPa,weibull_m", "--start", f"weibull_m={START_M}",
             "--start", f"tensile_strength_MPa={START_SIGMA_MPA}",
-            "--method", "lm", "--iterations", "15", "--window", "auto", "--no-figures",
+            "--method", "lm", "--iterations", "15", "--window", "auto", "--search", "12",
+            "--no-figures",
             "--out", str(out)]
     assert rocksph_cli.main(argv) == 0
     res = json.loads((out / "fit.json").read_text())
