@@ -35,7 +35,7 @@ def _run(out, *extra):
     return out / "stress_strain.csv"
 
 
-@pytest.mark.slow  # ~3 min on 2 quiet cores (73 search runs of both curves, then LM)
+@pytest.mark.slow  # 154 s on 2 quiet cores (73 search runs of both curves, then LM)
 def test_joint_two_rate_twin_recovers_m(tmp_path, capsys):
     fast, slow = _run(tmp_path / "fast", FAST), _run(tmp_path / "slow", SLOW)
     sets = [a for s in (*make_synthetic.TINY_SETS, FAST) for a in ("--set", s)]
