@@ -135,8 +135,9 @@ def _joint_argv(scene: str, work: Path, noise_mpa: float) -> list[str]:
 
 def run_scene(scene: str, n_starts: int, work: Path, extra: list[str],
               noise_mpa: float = 0.0, stated_noise: bool = True,
-              names: tuple[str, ...] = NAMES) -> list[dict]:
-    """One fit of `names` per start (the other parameters stay at the truth, the case's)."""
+              names: tuple[str, ...] = NAMES, only: list[int] | None = None) -> list[dict]:
+    """One fit of `names` per start (the other parameters stay at the truth, the case's);
+    `only`: just these starts of the n_starts drawn."""
     from calibration import make_synthetic
     from rocksph_jax import cli as rocksph_cli
 
@@ -147,6 +148,8 @@ def run_scene(scene: str, n_starts: int, work: Path, extra: list[str],
     rows = []
     truth = None
     for i, f in enumerate(random_factors(n_starts)):
+        if only is not None and i not in only:
+            continue
         out = work / scene / f"start{i}"
         if truth is None:  # the truth in the fit's parameters: a zero-iteration fit
             probe = work / scene / "truth"
@@ -253,6 +256,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print the rows as JSON at the end")
     ap.add_argument("--scenes", default="tiny,issue")
     ap.add_argument("--starts", type=int, default=8)
+    ap.add_argument("--only", default=None, metavar="I,J,...",
+                    help="fit only these starts of the --starts drawn (the draws depend on "
+                         "--starts)")
     ap.add_argument("--work", default="/tmp/rocksph_calibration_benchmark")
     ap.add_argument("--noise-mpa", type=float, default=0.1,
                     help="Gaussian stress noise of the target (MPa; 0: the noise-free twin, "
@@ -294,12 +300,15 @@ def main(argv: list[str] | None = None) -> int:
         return _print_scans(scenes[0], Path(args.work), args.noise_mpa, args.line_scan,
                             args.json)
     n = 3 if args.quick else args.starts
+    only = None if args.only is None else [int(v) for v in args.only.split(",")]
+    if only is not None and not all(0 <= i < n for i in only):
+        ap.error(f"--only {args.only!r}: allowed start indices 0 to {n - 1}")
     print("scene start  " + "  ".join(f"{n[:7]:>7}" for n in NAMES)
           + "  (error %)  status        iters  wall_s  3-sigma covers / unbounded")
     rows = []
     for s in scenes:
         rows += run_scene(s, n, Path(args.work), args.calibrate_args.split(), args.noise_mpa,
-                          not args.no_stated_noise, fit)
+                          not args.no_stated_noise, fit, only)
     for s in scenes:
         sub = [r for r in rows if r["scene"] == s]
         # m counts only where two rates see it
