@@ -31,6 +31,7 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -101,7 +102,18 @@ def _fit_kwargs(args, names, label: str = "iteration") -> dict[str, Any]:
         print(f"  {label} {i}: loss {info['loss']:.4e}  {vals}", flush=True)
 
     return dict(method=args.method, iterations=args.iterations,
-                learning_rate=args.learning_rate, resume=args.resume, callback=progress)
+                learning_rate=args.learning_rate, optimizer=_optimizer(args),
+                resume=args.resume, callback=progress)
+
+
+def _optimizer(args):
+    """The Optax transformation of `--method adam --schedule cosine` (None: fit's default)."""
+    if args.method != "adam" or args.schedule == "constant":
+        return None
+    import optax
+
+    rate = optax.cosine_decay_schedule(args.learning_rate, max(args.iterations, 1), alpha=0.05)
+    return optax.adam(rate)
 
 
 def _residuals_mpa(parts, stresses_pa) -> list[np.ndarray]:
@@ -109,18 +121,21 @@ def _residuals_mpa(parts, stresses_pa) -> list[np.ndarray]:
     return [(y - p.station_stress) / 1e6 for y, p in zip(stresses_pa, parts, strict=True)]
 
 
-def _noise_reached(args, parts):
-    """With --noise-mpa (and no ensemble): accept a fit whose station misfit passes the noise
-    test of calibration/misfit.py (one forward run per curve)."""
+def _restart_rule(args, parts) -> tuple[Callable | None, list[dict]]:
+    """With --noise-mpa (and no ensemble): the rule that ends the restarts (`misfit.agree`:
+    two fits that pass the noise test of calibration/misfit.py with chi^2 within 9), and the
+    list it fills with each fit's misfit statistics (one forward run per curve and fit)."""
+    stats: list[dict] = []
     if args.ensemble or args.noise_mpa is None:
-        return None
+        return None, stats
     from calibration import misfit
 
-    def accept(result) -> bool:
-        r = _residuals_mpa(parts, [p.problem.stress(result.z) for p in parts])
-        return misfit.statistics(r, args.noise_mpa, len(result.names))["consistent"]
+    def stop(results) -> bool:
+        r = _residuals_mpa(parts, [p.problem.stress(results[-1].z) for p in parts])
+        stats.append(misfit.statistics(r, args.noise_mpa, len(results[-1].names)))
+        return misfit.agree(stats)
 
-    return accept
+    return stop, stats
 
 
 def _refit(args, problem, z0, out: Path, k: int):
@@ -188,8 +203,8 @@ def main_calibrate(args: argparse.Namespace) -> int:
               f"{p.final_strain:.5g}, sharpness {p.case['model']['sharpness']:g}, "
               f"{p.problem.stations.n} stations up to {p.problem.stations.strain[-1]:.5g}")
     print(f"fit {problem.names} by {args.method} ({args.mode} mode)")
-    fits_done = starts.run_fits(args, problem, z0, out, _fit_kwargs(args, problem.names),
-                                _noise_reached(args, parts))
+    stop, restart_stats = _restart_rule(args, parts)
+    fits_done = starts.run_fits(args, problem, z0, out, _fit_kwargs(args, problem.names), stop)
     best, all_results, z_fit0 = fits_done.best, fits_done.results, fits_done.start
     if args.ensemble:
         parts, problem, best, noise = ensemble_cli.refresh(
@@ -199,11 +214,17 @@ def main_calibrate(args: argparse.Namespace) -> int:
     if args.ensemble:
         ensemble_cli.check_intervals(problem, best.z, rep)
     fits = [p.problem.curve(best.z) for p in parts]  # (stations, record strain, stress) each
+    # each restart's test at the stated noise, in order, and whether two agreed
+    restarts: dict[str, Any] = {"misfit": restart_stats, "agreed": False}
     if not args.ensemble and args.noise_mpa is not None:
         from calibration import misfit
 
         misfit.noise_check(rep, _residuals_mpa(parts, [y for y, _, _ in fits]),
                            args.noise_mpa, len(specs))
+        restarts["agreed"] = misfit.agree(restart_stats)
+        unconfirmed = misfit.confirmation(restart_stats)
+        if unconfirmed is not None:
+            rep["warnings"].append(unconfirmed)
     report.other_minima(rep, fits_done.values, fits_done.losses)
     prof = _profile(args, problem, best.z, rep, specs)
     if prof is not None:  # the refitted points: where else the loss is as low
@@ -241,6 +262,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
         "multi_start": [{"start": dict(zip(problem.names, q.history["values"][0], strict=True)),
                          "parameters": dict(zip(problem.names, q.values.tolist(), strict=True)),
                          "loss": q.loss, "status": q.status} for q in all_results],
+        "restarts": restarts,
         **report.provenance(options.command_line(args), list(args.set)), "argv": list(sys.argv),
         "curves": [], "case": str(args.case), "curve": str(args.curve),
         "strain_unit": args.strain_unit, "resolved_case": case,

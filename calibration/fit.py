@@ -356,15 +356,15 @@ def random_starts(z0: np.ndarray, n: int, spread: float = 0.3, seed: int = 0) ->
 
 def multi_start(problem: Problem, starts: Sequence[np.ndarray], *,
                 state_file: str | os.PathLike | None = None,
-                good_enough: Callable[[FitResult], bool] | None = None, **fit_kwargs
+                stop: Callable[[list[FitResult]], bool] | None = None, **fit_kwargs
                 ) -> tuple[FitResult, list[FitResult]]:
     """Fit from the starts in order (state files `<state_file>.startN` when given); best by
-    loss. With `good_enough`, stop after the first fit it accepts (the remaining starts are
-    not fitted)."""
-    results = []
+    loss. With `stop`, called with the fits so far after each one, True ends the restarts (the
+    remaining starts are not fitted)."""
+    results: list[FitResult] = []
     for i, z0 in enumerate(starts):
         sf = None if state_file is None else f"{state_file}.start{i}"
         results.append(fit(problem, z0, state_file=sf, **fit_kwargs))
-        if good_enough is not None and good_enough(results[-1]):
+        if stop is not None and stop(results):
             break
     return min(results, key=lambda r: r.loss), results

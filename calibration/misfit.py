@@ -15,6 +15,14 @@ unbounded (flag "misfit > noise"). REDCHI_MAX = 1.5 is exceeded by chance with p
 below the stated one (stations interpolated between noisy points). It was lowered from 2 after
 two local minima of the tiny twin (benchmarks/calibration.py) ended at 1.67 and 1.88 with
 intervals that excluded the truth.
+
+The test cannot see a local minimum whose misfit happens to pass it: a fit of the joint
+two-rate twin (docs/calibration.md) ended at reduced chi^2 1.41 (60 dof), chi^2 +33 above the
+truth's, with intervals that excluded it. Restarts can (`rocksph calibrate --multi-start K
+--noise-mpa`): they go on until two fits that pass the test `agree`, chi^2 within AGREE_DCHI2
+= 9 of each other (the report's 3-sigma likelihood-ratio level: the two fit the curve equally
+well, and the report's "another minimum" check then asks whether their parameters lie in each
+other's intervals). A best fit that no other restart confirms gets a warning (`confirmation`).
 """
 
 from __future__ import annotations
@@ -26,9 +34,10 @@ import numpy as np
 
 from calibration import report
 
-__all__ = ["REDCHI_MAX", "noise_check", "statistics"]
+__all__ = ["REDCHI_MAX", "AGREE_DCHI2", "noise_check", "statistics", "agree", "confirmation"]
 
 REDCHI_MAX = 1.5
+AGREE_DCHI2 = 9.0
 
 
 def statistics(residuals_mpa: Sequence[np.ndarray], noise_mpa: float,
@@ -61,3 +70,30 @@ def noise_check(rep: dict[str, Any], residuals_mpa: Sequence[np.ndarray], noise_
         for i in range(len(rep["std"])):
             report.unbound(rep, i, "misfit > noise")
     return out
+
+
+def _passing(stats: Sequence[dict[str, Any]]) -> list[float]:
+    return sorted(s["chi2"] for s in stats if s["consistent"])
+
+
+def agree(stats: Sequence[dict[str, Any]]) -> bool:
+    """True when the two lowest chi^2 among the fits that pass the noise test (`statistics`
+    of each fit) lie within AGREE_DCHI2 of each other: the best fit is confirmed."""
+    ok = _passing(stats)
+    return len(ok) >= 2 and ok[1] - ok[0] <= AGREE_DCHI2
+
+
+def confirmation(stats: Sequence[dict[str, Any]]) -> str | None:
+    """The warning for restarts (two or more fits' `statistics`) that did not confirm their
+    best fit; None when they agree or there was one fit only."""
+    if len(stats) < 2 or agree(stats):
+        return None
+    ok = _passing(stats)
+    if not ok:
+        return None  # every fit fails the noise test: noise_check already unbounds all
+    other = (f"the next lowest that does is {ok[1] - ok[0]:+.3g} above it" if len(ok) > 1
+             else "no other restart reaches the stated noise")
+    return (f"restarts: {len(stats)} fits, and none confirms the best one (chi^2 {ok[0]:.4g} "
+            f"at the stated noise; {other}, agreement needs <= {AGREE_DCHI2:g}): it may not "
+            "be the global minimum and its intervals describe its own basin; raise "
+            "--multi-start")

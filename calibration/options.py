@@ -60,6 +60,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="latent step of --mode fd (0.02 ~ 2 %% of a log-scaled parameter)")
     p.add_argument("--learning-rate", type=float, default=0.05,
                    help="Adam step in latent units (0.05 ~ 5 %% of a log-like parameter)")
+    p.add_argument("--schedule", choices=("constant", "cosine"), default="constant",
+                   help="Adam's learning rate: constant (default) or cosine decay from "
+                        "--learning-rate to 5 %% of it over --iterations "
+                        "(optax.cosine_decay_schedule)")
     p.add_argument("--stations", type=int, default=32,
                    help="strain stations compared (32, equally spaced over the common range)")
     p.add_argument("--sharpness", type=float, default=None,
@@ -70,8 +74,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--multi-start", type=int, default=1, metavar="K",
                    help="up to K fits: from the (screened) start and K-1 random latent "
                         "perturbations of it, or with --search K searches (next seed, twice "
-                        "the population each) and a fit from each; with --noise-mpa the first "
-                        "fit that reaches the stated noise ends them")
+                        "the population each) and a fit from each; with --noise-mpa they end "
+                        "when two fits reach the stated noise with chi^2 within 9 (a best fit "
+                        "no restart confirms gets a warning)")
     p.add_argument("--spread", type=float, default=0.3,
                    help="latent spread of the random starts and the search's initial "
                         "spread (0.3 ~ 30 %%)")
@@ -121,6 +126,9 @@ def check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--spread = {args.spread} is out of range: allowed > 0")
     if args.multi_start < 1:
         raise ValueError(f"--multi-start = {args.multi_start} is out of range: allowed >= 1")
+    if args.schedule != "constant" and args.method != "adam":
+        raise ValueError(f"--schedule {args.schedule} with --method {args.method}: allowed only "
+                         "with --method adam")
     if not args.learning_rate > 0:
         raise ValueError(f"--learning-rate = {args.learning_rate} is out of range: allowed > 0")
     if args.sharpness is not None and args.sharpness < 0:

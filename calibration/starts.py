@@ -7,9 +7,10 @@
   `--multi-start K` restarts the whole stage up to K times, each search with the next seed
   and twice the population (IPOP-CMA-ES), so that a restart explores more broadly.
 
-With `good_enough` (the stated noise's misfit test), the first fit it accepts ends the
-restarts. Measured on the tiny twin (docs/calibration.md): fits from the K best screened
-starts recover fewer starts than perturbations of the best.
+With `stop` (the stated noise's restart rule, `calibration.misfit.agree`: two fits that
+pass the misfit test with chi^2 within 9 of each other), the restarts end as soon as it holds.
+Measured on the tiny twin (docs/calibration.md): fits from the K best screened starts recover
+fewer starts than perturbations of the best.
 """
 
 from __future__ import annotations
@@ -91,7 +92,7 @@ def _screened(args, problem, z0) -> np.ndarray:
 
 
 def run_fits(args, problem, z0, out: Path, fit_kwargs: dict[str, Any],
-             good_enough: Callable | None = None) -> Fits:
+             stop: Callable[[list], bool] | None = None) -> Fits:
     """The fits of the module docstring from latent z0."""
     from calibration import fit
 
@@ -107,7 +108,7 @@ def run_fits(args, problem, z0, out: Path, fit_kwargs: dict[str, Any],
             results.append(fit.fit(problem, zk, state_file=state, **fit_kwargs))
             starts.append(zk)
             searches.append(rec)
-            if good_enough is not None and good_enough(results[-1]):
+            if stop is not None and stop(results):
                 break
         _report_unused(len(results), args.multi_start)
         i = min(range(len(results)), key=lambda j: results[j].loss)
@@ -119,12 +120,12 @@ def run_fits(args, problem, z0, out: Path, fit_kwargs: dict[str, Any],
         return _fits(problem, best, [best], z0, None, [])
     starts = fit.random_starts(z0, args.multi_start, args.spread, args.seed)
     best, results = fit.multi_start(problem, starts, state_file=out / "fit_state.json",
-                                    good_enough=good_enough, **fit_kwargs)
+                                    stop=stop, **fit_kwargs)
     _report_unused(len(results), len(starts))
     return _fits(problem, best, results, z0, None, [])
 
 
 def _report_unused(done: int, planned: int) -> None:
     if done < planned:
-        print(f"multi-start: fit {done} reached the stated noise; {planned - done} start(s) "
-              "not needed")
+        print(f"multi-start: fit {done} confirms the best fit (both reach the stated noise, "
+              f"chi^2 within 9); {planned - done} start(s) not needed")

@@ -172,9 +172,10 @@ def test_cli_reports_a_fit_short_of_the_noise(tmp_path, capsys):
     assert "local minimum" in capsys.readouterr().out
 
 
-def test_cli_multi_start_stops_at_the_stated_noise(tmp_path, capsys):
+def test_cli_multi_start_stops_when_two_fits_agree(tmp_path, capsys):
     """`--multi-start K`: the screened start first, then perturbations of it; with
-    `--noise-mpa` the first fit that reaches the stated noise ends the search."""
+    `--noise-mpa` the restarts end when two fits reach the stated noise with chi^2 within 9
+    (one fit that reaches it is not enough: a local minimum can)."""
     out = tmp_path / "fit"
     base = ("--iterations", "0", "--screen", "3", "--multi-start", "2", "--no-figures",
             "--start", "cohesion_MPa=12")
@@ -187,10 +188,40 @@ def test_cli_multi_start_stops_at_the_stated_noise(tmp_path, capsys):
     assert len(ms) == 2  # neither zero-iteration fit reaches 0.05 MPa: both were fitted
     assert ms[0]["loss"] == pytest.approx(min(losses), rel=1e-3)  # printed to 4 digits
     assert res["screened_start"] == ms[0]["start"]
-    out2 = tmp_path / "fit2"  # a noise every start reaches: one fit only
-    assert cli.main_calibrate(cli.parse_args(_argv(out2, *base, "--noise-mpa", "50"))) == 0
-    assert len(json.loads((out2 / "fit.json").read_text())["multi_start"]) == 1
+    assert [m["consistent"] for m in res["restarts"]["misfit"]] == [False, False]
+    assert not res["restarts"]["agreed"]
+    assert not any("restarts:" in w for w in res["warnings"])  # the misfit warning says it
+    out2 = tmp_path / "fit2"  # a noise every start reaches: two fits agree, the third unneeded
+    three = [a if a != "2" else "3" for a in base]
+    assert cli.main_calibrate(cli.parse_args(_argv(out2, *three, "--noise-mpa", "50"))) == 0
+    res2 = json.loads((out2 / "fit.json").read_text())
+    assert len(res2["multi_start"]) == 2 and res2["restarts"]["agreed"]
+    chi2 = [m["chi2"] for m in res2["restarts"]["misfit"]]
+    assert abs(chi2[0] - chi2[1]) <= 9 and res2["restarts"]["misfit"][0]["noise_MPa"] == 50
     assert "1 start(s) not needed" in capsys.readouterr().out
+
+
+def test_cli_adam_cosine_schedule_scales_the_second_step(tmp_path):
+    """`--method adam --schedule cosine`: the rate decays from --learning-rate (step 1 as with
+    a constant rate) to 0.525 x at step 2 of 2 (0.05 + 0.95 (1 + cos(pi / 2)) / 2), along the
+    same Adam direction; the schedule needs Adam (one line otherwise)."""
+    from calibration import transforms
+
+    specs = transforms.specs(list(make_synthetic.TRUTH))
+    z = {}
+    for sched in ("constant", "cosine"):
+        out = tmp_path / sched
+        args = cli.parse_args(_argv(out, "--iterations", "2", "--method", "adam", "--screen",
+                                    "1", "--no-figures", "--schedule", sched,
+                                    "--start", "cohesion_MPa=13.5"))
+        assert cli.main_calibrate(args) == 0
+        hist = json.loads((out / "fit.json").read_text())["parameter_history"]
+        z[sched] = np.stack([transforms.to_latent(specs, v) for v in hist])
+    np.testing.assert_allclose(z["cosine"][1], z["constant"][1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(z["cosine"][2] - z["cosine"][1],
+                               0.525 * (z["constant"][2] - z["constant"][1]), rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match="--schedule cosine with --method lm: allowed only"):
+        cli.main_calibrate(cli.parse_args(_argv(tmp_path / "f", "--schedule", "cosine")))
 
 
 def test_cli_fd_mode_and_its_checks(tmp_path):
@@ -265,7 +296,7 @@ def test_cli_search_options_out_of_range(tmp_path, opt, value):
 
 def test_cli_search_restarts_double_the_population(tmp_path, capsys):
     """`--search G --multi-start K`: each restart searches again from the start with the next
-    seed and twice the population, until a fit reaches the stated noise."""
+    seed and twice the population, until two fits reach the stated noise and agree."""
     out = tmp_path / "fit"
     base = ("--iterations", "0", "--search", "1", "--search-population", "4", "--multi-start",
             "2", "--no-figures", "--start", "cohesion_MPa=12")
@@ -278,7 +309,8 @@ def test_cli_search_restarts_double_the_population(tmp_path, capsys):
     assert (out / "search_state.pkl.start1").exists() and (out / "fit_state.json.start1").exists()
     best = min(res["multi_start"], key=lambda m: m["loss"])
     assert res["search"]["values"] == pytest.approx(best["start"], rel=1e-12)
-    out2 = tmp_path / "fit2"  # a noise the first fit reaches: no restart
-    assert cli.main_calibrate(cli.parse_args(_argv(out2, *base, "--noise-mpa", "50"))) == 0
-    assert len(json.loads((out2 / "fit.json").read_text())["multi_start"]) == 1
+    out2 = tmp_path / "fit2"  # a noise every fit reaches: the second restart confirms the first
+    three = [a if a != "2" else "3" for a in base]
+    assert cli.main_calibrate(cli.parse_args(_argv(out2, *three, "--noise-mpa", "50"))) == 0
+    assert len(json.loads((out2 / "fit.json").read_text())["multi_start"]) == 2
     assert "1 start(s) not needed" in capsys.readouterr().out

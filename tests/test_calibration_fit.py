@@ -98,14 +98,15 @@ def test_multi_start_and_argument_checks(twin):
     best, results = fit.multi_start(twin, starts[:2], method="adam", iterations=0)
     assert len(results) == 2 and best.loss == min(r.loss for r in results)
     assert best.loss == pytest.approx(0.0, abs=1e-20)  # the first start is the truth
-    # good_enough ends the search at the first fit it accepts: the later starts are not fitted
+    # `stop` (given the fits so far) ends the restarts: the later starts are not fitted
     seen = []
     best, results = fit.multi_start(twin, starts[::-1], method="adam", iterations=0,
-                                    good_enough=lambda r: seen.append(r.loss) or r.loss < 1e-20)
+                                    stop=lambda rs: seen.append(len(rs)) or rs[-1].loss < 1e-20)
     assert len(results) == 3 and best.loss < 1e-20  # the truth is the last start
+    assert seen == [1, 2, 3]
     best, results = fit.multi_start(twin, starts, method="adam", iterations=0,
-                                    good_enough=lambda r: r.loss < 1e-20)
-    assert len(results) == 1 and len(seen) == 3
+                                    stop=lambda rs: rs[-1].loss < 1e-20)
+    assert len(results) == 1
     with pytest.raises(ValueError, match="method"):
         fit.fit(twin, z0, method="bfgs")
     with pytest.raises(ValueError, match="mode"):

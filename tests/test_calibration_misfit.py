@@ -35,3 +35,25 @@ def test_misfit_above_the_noise_unbounds_every_interval():
     assert rep["interval"] == [None] * 4 and rep["std"] == [None] * 4
     assert all("misfit > noise" in f for f in rep["flags"])
     assert "local minimum" in rep["warnings"][0] and "3 x the stated noise" in rep["warnings"][0]
+
+
+def _stats(chi2: float, dof: int = 60) -> dict:
+    return {"chi2": chi2, "dof": dof, "consistent": chi2 / dof <= misfit.REDCHI_MAX}
+
+
+def test_restarts_agree_only_when_two_passing_fits_fit_equally_well():
+    """The restart rule of `--multi-start --noise-mpa`: the two lowest chi^2 that pass the
+    noise test within AGREE_DCHI2 = 9. The measured case: a local minimum at chi^2 84.5 (60
+    dof, reduced 1.41: it passes) and the global one at 51.8 do not agree."""
+    local, best = _stats(84.5), _stats(51.8)
+    assert local["consistent"] and not misfit.agree([local])  # one fit confirms nothing
+    assert not misfit.agree([local, best])
+    assert misfit.agree([local, best, _stats(51.8 + 8.9)])  # a third restart confirms it
+    assert not misfit.agree([best, _stats(200.0), _stats(51.8 + 9.1)])
+    assert not misfit.agree([_stats(100.0), _stats(95.0)])  # both fail the noise test
+    assert misfit.confirmation([best]) is None  # one fit: nothing to confirm
+    assert misfit.confirmation([local, best, _stats(52.0)]) is None
+    assert misfit.confirmation([_stats(100.0), _stats(95.0)]) is None  # noise_check says it
+    warn = misfit.confirmation([local, best])
+    assert "none confirms the best one (chi^2 51.8" in warn and "+32.7 above it" in warn
+    assert "no other restart reaches" in misfit.confirmation([best, _stats(300.0)])
