@@ -224,6 +224,32 @@ def test_cli_adam_cosine_schedule_scales_the_second_step(tmp_path):
         cli.main_calibrate(cli.parse_args(_argv(tmp_path / "f", "--schedule", "cosine")))
 
 
+def test_cli_warns_when_no_restart_confirms_the_best_fit(tmp_path, monkeypatch):
+    """Two restarts that both pass the noise test but lie chi^2 +32.7 apart (the measured
+    local minimum 84.5 and the global one 51.8 at 60 dof): both fitted, the report warns and
+    fit.json records them (the misfit statistics replaced by those numbers)."""
+    from calibration import misfit
+
+    chi2 = iter([84.5, 51.8, 51.8])  # the two fits, then the report's own noise check
+
+    def fake(residuals_mpa, noise_mpa, n_params):
+        c = next(chi2)
+        return {"noise_MPa": noise_mpa, "rms_misfit_MPa": 0.1, "chi2": c, "dof": 60,
+                "redchi": c / 60, "redchi_max": misfit.REDCHI_MAX,
+                "consistent": c / 60 <= misfit.REDCHI_MAX}
+
+    monkeypatch.setattr(misfit, "statistics", fake)
+    out = tmp_path / "fit"
+    args = cli.parse_args(_argv(out, "--iterations", "0", "--screen", "1", "--multi-start", "2",
+                                "--no-figures", "--noise-mpa", "0.1"))
+    assert cli.main_calibrate(args) == 0
+    res = json.loads((out / "fit.json").read_text())
+    assert len(res["multi_start"]) == 2 and not res["restarts"]["agreed"]
+    assert [m["chi2"] for m in res["restarts"]["misfit"]] == [84.5, 51.8]
+    (warn,) = [w for w in res["warnings"] if w.startswith("restarts:")]
+    assert "2 fits, and none confirms the best one (chi^2 51.8" in warn and "+32.7" in warn
+
+
 def test_cli_fd_mode_and_its_checks(tmp_path):
     """`--mode fd`: one LM iteration on forward differences; fit.json records the mode and
     the command line the step; bad steps and the ensemble get one line each."""
