@@ -6,7 +6,9 @@ well scaled. With the loss read as chi^2 = |r|^2 of residuals of unknown common 
 (scipy `curve_fit(absolute_sigma=False)`, lmfit `scale_covar=True`), the Laplace covariance in
 z is  C_z = redchi (J^T J)^-1,  redchi = chi^2 / (M - P). A parameter's interval is the image of
 z_i +- level sqrt(C_z,ii) under the transform (asymmetric in physical units, always inside the
-bounds); its std is the delta-method value (dx/dz) sqrt(C_z,ii).
+bounds), widened to span z_i + delta_i +- level sqrt(C_z,ii) as well where the fit is short of
+its quadratic model's minimum by the Gauss-Newton step delta (below); its std is the
+delta-method value (dx/dz) sqrt(C_z,ii).
 In an ensemble fit the residuals are already in units of their noise model's sigma
 (calibration/ensemble.py): C_z = max(1, redchi) (J^T J)^-1 (`absolute_sigma=True`).
 
@@ -22,7 +24,10 @@ A parameter's interval is reported as unbounded (None) with a warning when
 * the fit is not at a minimum in it: the Gauss-Newton step of the local quadratic model,
   delta = -(J^T J)^-1 J^T r, moves it by more than GN_STEP_MAX of its own sigma (a fit that
   stalled on a rough loss or stopped at the iteration limit: the interval would be centred on a
-  point that is not the minimum of the model it is computed from);
+  point that is not the minimum of the model it is computed from). Below that the interval
+  spans both centres, z_i and z_i + delta_i, each +- level sigma (a fit at the iteration limit
+  0.87 sigma short of the minimum in the tensile strength otherwise missed the truth by
+  0.11 sigma, docs/calibration.md);
 * another evaluated point (a search's samples, another restart's fit, a profile's refits)
   lies outside its interval and fits the curve as well: loss within level^2 of the fit's in
   the same chi^2 scale (`other_minima`, the likelihood-ratio region at that level reaches
@@ -97,12 +102,12 @@ def _combinations(specs, x: np.ndarray, Jz: np.ndarray, slope: np.ndarray,
     return out
 
 
-def _gauss_newton_offsets(jtj_inv: np.ndarray, Jz: np.ndarray, r: np.ndarray,
-                          sd_z: np.ndarray) -> np.ndarray:
-    """|delta_i| / sigma_i (P,) of the Gauss-Newton step delta = -(J^T J)^+ J^T r (jtj_inv the
-    pseudo-inverse), with sigma the Laplace std in z; 0 where sigma is 0 (no residual, no data)."""
+def _gauss_newton_step(jtj_inv: np.ndarray, Jz: np.ndarray, r: np.ndarray,
+                       sd_z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The Gauss-Newton step delta = -(J^T J)^+ J^T r (P,) in z (jtj_inv the pseudo-inverse)
+    and |delta_i| / sigma_i (P,), sigma the Laplace std in z; 0 where sigma is 0 (no data)."""
     delta = -jtj_inv @ (Jz.T @ r)
-    return np.where(sd_z > 0, np.abs(delta) / np.where(sd_z > 0, sd_z, 1.0), 0.0)
+    return delta, np.where(sd_z > 0, np.abs(delta) / np.where(sd_z > 0, sd_z, 1.0), 0.0)
 
 
 def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
@@ -136,7 +141,7 @@ def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
     cond, weak, _ = _weak_params(Jz)
     flags: list[list[str]] = [[] for _ in range(p)]
     warnings: list[str] = []
-    gn_sigma = _gauss_newton_offsets(jtj_inv, Jz, r, sd_z)
+    delta, gn_sigma = _gauss_newton_step(jtj_inv, Jz, r, sd_z)
     for i, s in enumerate(specs):
         if _at_bound(s, z[i]):
             flags[i].append("at bound")
@@ -171,8 +176,10 @@ def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
             std.append(None)
             interval.append(None)
             continue
-        ends = transforms.from_latent_np((s, s), np.array([z[i] - level * sd_z[i],
-                                                           z[i] + level * sd_z[i]]))
+        # around the fit and around its quadratic model's minimum (<= GN_STEP_MAX sigma off)
+        lo, hi = min(z[i], z[i] + delta[i]), max(z[i], z[i] + delta[i])
+        ends = transforms.from_latent_np((s, s), np.array([lo - level * sd_z[i],
+                                                           hi + level * sd_z[i]]))
         std.append(float(abs(slope[i]) * sd_z[i]))
         interval.append([float(min(ends)), float(max(ends))])
     return {"names": [s.name for s in specs], "units": [s.unit for s in specs],

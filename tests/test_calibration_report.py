@@ -97,6 +97,30 @@ def test_a_point_off_the_minimum_gets_no_interval():
     assert any("not a stationary point" in w for w in rep["warnings"])
 
 
+def test_a_point_just_off_the_minimum_gets_an_interval_around_both():
+    """Linear residuals: 0.5 sigma off the least-squares solution along the first parameter
+    (under GN_STEP_MAX: bounded) the interval spans the fit's and the minimum's, each +- 3
+    sigma in z (the transform maps them monotonically); the second parameter's is unchanged."""
+    specs = transforms.specs(NAMES)
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((40, 2)) * [1.0, 0.5]
+    A[:, 1] -= A[:, 0] * (A[:, 0] @ A[:, 1]) / (A[:, 0] @ A[:, 0])  # uncoupled columns
+    b = A @ np.array([2.7, 2.5]) + 0.01 * rng.standard_normal(40)
+    z_min = np.linalg.lstsq(A, b, rcond=None)[0]
+    rep0 = report.uncertainty(specs, z_min, A @ z_min - b, A)
+    sd_z = np.sqrt(rep0["covariance_scale"] * np.diag(np.linalg.inv(A.T @ A)))
+    z_off = z_min + np.array([0.5 * sd_z[0], 0.0])
+    rep = report.uncertainty(specs, z_off, A @ z_off - b, A)
+    scale = rep["covariance_scale"] / rep0["covariance_scale"]  # chi^2 grew by 0.25 sigma^2
+    assert rep["gauss_newton_step_sigma"][0] == pytest.approx(0.5 / np.sqrt(scale), rel=1e-9)
+    lo, hi = z_min[0] - 3 * sd_z[0] * np.sqrt(scale), z_off[0] + 3 * sd_z[0] * np.sqrt(scale)
+    want = transforms.from_latent_np(specs[:1] * 2, np.array([lo, hi]))
+    np.testing.assert_allclose(rep["interval"][0], sorted(want), rtol=1e-12)
+    want1 = transforms.from_latent_np(specs[1:] * 2, z_min[1] + 3 * sd_z[1] * np.sqrt(scale)
+                                      * np.array([-1.0, 1.0]))
+    np.testing.assert_allclose(rep["interval"][1], sorted(want1), rtol=1e-9)
+
+
 def test_another_point_that_fits_as_well_unbounds_the_parameter():
     """A linear least-squares model plus a second basin: a point outside parameter 0's
     interval whose loss is within level^2 (chi^2 scale) of the fit flags it, one above does
