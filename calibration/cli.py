@@ -79,19 +79,32 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
-def _build(args: argparse.Namespace, specs, given):
+def _build(args: argparse.Namespace, specs, given, extra: tuple[str, ...] = ()):
+    """The parts of the fit (the curve and every --joint one); `extra` case overrides are
+    applied last to each."""
     from calibration import parts
 
     kw = dict(strain_unit=args.strain_unit, starts=given, sharpness=args.sharpness,
               n_stations=args.stations, window=args.window, mode=args.mode,
               weights=options.loss_weights(args.weight), fd_step=args.fd_step)
-    out = [parts.build_part(args.case, args.curve, args.set, specs,
+    out = [parts.build_part(args.case, args.curve, [*args.set, *extra], specs,
                             final_strain=args.final_strain, **kw)]
     out[0], specs = parts.share_tensile_rate(out[0], specs)
     for text in args.joint:
         case, curve, sets = options.parse_joint(text)
-        out.append(parts.build_part(case, curve, [*args.set, *sets], specs, **kw))
+        out.append(parts.build_part(case, curve, [*args.set, *sets, *extra], specs, **kw))
     return out
+
+
+def _search_problem(args: argparse.Namespace, specs, given, problem):
+    """What the CMA-ES stage evaluates: the fit's own problem, or with `--search-dtype
+    float32` the same curves, stations and latent coordinates built in float32."""
+    from calibration import fit
+
+    if args.search == 0 or args.search_dtype == "case" or problem.dtype == np.float32:
+        return problem
+    low = _build(args, specs, given, ('numerics.dtype="float32"',))
+    return low[0].problem if len(low) == 1 else fit.JointProblem(tuple(p.problem for p in low))
 
 
 def _fit_kwargs(args, names, label: str = "iteration") -> dict[str, Any]:
@@ -204,7 +217,8 @@ def main_calibrate(args: argparse.Namespace) -> int:
               f"{p.problem.stations.n} stations up to {p.problem.stations.strain[-1]:.5g}")
     print(f"fit {problem.names} by {args.method} ({args.mode} mode)")
     stop, restart_stats = _restart_rule(args, parts)
-    fits_done = starts.run_fits(args, problem, z0, out, _fit_kwargs(args, problem.names), stop)
+    fits_done = starts.run_fits(args, problem, z0, out, _fit_kwargs(args, problem.names), stop,
+                                _search_problem(args, specs, given, problem))
     best, all_results, z_fit0 = fits_done.best, fits_done.results, fits_done.start
     if args.ensemble:
         parts, problem, best, noise = ensemble_cli.refresh(

@@ -52,6 +52,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--search-population", type=int, default=None, metavar="N",
                    help="CMA-ES samples per generation (default 4 + 3 ln P: 8 for 4 "
                         "parameters)")
+    p.add_argument("--search-dtype", choices=("case", "float32"), default="case",
+                   help="precision of the search's forward runs: the case's (default) or "
+                        "float32 (~1.35x faster on 2 CPU cores; its losses agree with float64 "
+                        "to ~1 %% of the loss away from the minimum); the fit and the report "
+                        "always run in the case's precision")
     p.add_argument("--mode", choices=("forward", "reverse", "fd"), default="forward",
                    help="derivatives by jax.jacfwd (default), checkpointed reverse mode, or "
                         "forward differences of latent step --fd-step (fd: the slope on a "
@@ -122,6 +127,12 @@ def check_args(args: argparse.Namespace) -> None:
     if args.search_population is not None and args.search_population < 2:
         raise ValueError(f"--search-population = {args.search_population} is out of range: "
                          "allowed >= 2")
+    if args.search_dtype != "case" and args.search == 0:
+        raise ValueError(f"--search-dtype {args.search_dtype} without --search: allowed only "
+                         "with --search G > 0")
+    if args.search_dtype != "case" and args.ensemble:
+        raise ValueError(f"--search-dtype {args.search_dtype} with --ensemble: not available "
+                         "(allowed: case)")
     if not args.spread > 0:
         raise ValueError(f"--spread = {args.spread} is out of range: allowed > 0")
     if args.multi_start < 1:

@@ -3,7 +3,8 @@
 
 * no search: the best of `--screen` random starts, then one fit (`--multi-start K`: fits
   from it and K - 1 random perturbations of it, in order);
-* `--search G`: G generations of CMA-ES from the start, one fit from the search's best point;
+* `--search G`: G generations of CMA-ES from the start (`--search-dtype float32`: its runs in
+  float32), one fit from the search's best point;
   `--multi-start K` restarts the whole stage up to K times, each search with the next seed
   and twice the population (IPOP-CMA-ES), so that a restart explores more broadly.
 
@@ -65,11 +66,12 @@ def _search(args, problem, z0, out: Path, k: int) -> tuple[np.ndarray, dict]:
                             sigma=args.spread, generations=args.search, population=pop,
                             seed=args.seed + k, state_file=out / _suffix("search_state.pkl", k),
                             resume=args.resume, callback=progress)
+    dtype = str(np.dtype(problem.dtype))
     print(f"search {k}: {res.message} after {res.generations} generations of {pop}, "
-          f"{res.evaluations} runs: loss {res.history['best_loss'][0]:.4e} -> {res.loss:.4e}; "
-          "fitting from its best point")
+          f"{res.evaluations} {dtype} runs: loss {res.history['best_loss'][0]:.4e} -> "
+          f"{res.loss:.4e}; fitting from its best point")
     values = dict(zip(names, problem.values(res.z).tolist(), strict=True))
-    return res.z, {**res.as_dict(), "population": pop, "values": values}
+    return res.z, {**res.as_dict(), "population": pop, "values": values, "dtype": dtype}
 
 
 def _loss(problem, z) -> float:
@@ -92,8 +94,9 @@ def _screened(args, problem, z0) -> np.ndarray:
 
 
 def run_fits(args, problem, z0, out: Path, fit_kwargs: dict[str, Any],
-             stop: Callable[[list], bool] | None = None) -> Fits:
-    """The fits of the module docstring from latent z0."""
+             stop: Callable[[list], bool] | None = None, search_problem=None) -> Fits:
+    """The fits of the module docstring from latent z0; the searches evaluate
+    `search_problem` (default `problem`: the same curves, possibly in lower precision)."""
     from calibration import fit
 
     if args.search > 0:
@@ -104,7 +107,8 @@ def run_fits(args, problem, z0, out: Path, fit_kwargs: dict[str, Any],
                     out / _suffix("search_state.pkl", k)).exists():
                 zk, rec = z0, None  # the fit resumes from its own state
             else:  # a finished search is read back (no new runs), a stopped one continues
-                zk, rec = _search(args, problem, z0, out, k)
+                zk, rec = _search(args, problem if search_problem is None else search_problem,
+                                   z0, out, k)
             results.append(fit.fit(problem, zk, state_file=state, **fit_kwargs))
             starts.append(zk)
             searches.append(rec)

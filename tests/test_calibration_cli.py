@@ -313,6 +313,27 @@ def test_cli_search_stage_records_and_resumes(tmp_path, capsys):
         assert again["loss"] == pytest.approx(res["loss"], rel=1e-12)
 
 
+def test_cli_search_in_float32_then_the_fit_in_the_case_precision(tmp_path, capsys):
+    """`--search-dtype float32`: the CMA-ES runs are float32, the fit and its report stay in
+    the case's float64; both evaluate the same curve: at the search's best point the two
+    losses (residuals relative to the peak stress) agree to 1e-3 of the peak in RMS."""
+    out = tmp_path / "fit"
+    base = ("--iterations", "0", "--search", "1", "--search-population", "4", "--no-figures",
+            "--start", "cohesion_MPa=12", "--search-dtype", "float32")
+    assert cli.main_calibrate(cli.parse_args(_argv(out, *base))) == 0
+    res = json.loads((out / "fit.json").read_text())
+    s = res["search"]
+    assert s["dtype"] == "float32" and "5 float32 runs" in capsys.readouterr().out
+    assert res["resolved_case"]["numerics"]["dtype"] == "float64"
+    assert res["loss"] != s["loss"]  # two precisions, not one problem evaluated twice
+    assert abs(np.sqrt(res["loss"]) - np.sqrt(s["loss"])) <= 1e-3
+
+
+def test_cli_search_dtype_needs_a_search(tmp_path):
+    with pytest.raises(ValueError, match="^--search-dtype float32 without --search: allowed"):
+        cli.main_calibrate(cli.parse_args(_argv(tmp_path / "f", "--search-dtype", "float32")))
+
+
 @pytest.mark.parametrize("opt, value", [("--search", "-1"), ("--search-population", "1"),
                                         ("--spread", "0.0")])
 def test_cli_search_options_out_of_range(tmp_path, opt, value):
