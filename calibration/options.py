@@ -57,6 +57,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "float32 (~1.35x faster on 2 CPU cores; its losses agree with float64 "
                         "to ~1 %% of the loss away from the minimum); the fit and the report "
                         "always run in the case's precision")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="forward runs at once (threads) in the search and the screening "
+                        "(default: the CPU cores available on the CPU backend, 1 on a GPU); "
+                        "the results do not depend on it")
     p.add_argument("--mode", choices=("forward", "reverse", "fd"), default="forward",
                    help="derivatives by jax.jacfwd (default), checkpointed reverse mode, or "
                         "forward differences of latent step --fd-step (fd: the slope on a "
@@ -133,6 +137,8 @@ def check_args(args: argparse.Namespace) -> None:
     if args.search_dtype != "case" and args.ensemble:
         raise ValueError(f"--search-dtype {args.search_dtype} with --ensemble: not available "
                          "(allowed: case)")
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers = {args.workers} is out of range: allowed >= 1")
     if not args.spread > 0:
         raise ValueError(f"--spread = {args.spread} is out of range: allowed > 0")
     if args.multi_start < 1:

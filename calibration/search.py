@@ -9,7 +9,10 @@ mean to the better half and adapts the sampling covariance: a population of a fe
 runs sees the loss on the scale of its spread, not the crack events between neighbouring
 points, and the covariance follows the correlated valleys (cohesion against softening
 threshold, log10 k against m). Only forward runs are needed (no tangents), and each
-generation's state is saved, so that a stopped search continues where it was.
+generation's state is saved, so that a stopped search continues where it was. A generation's
+samples are independent runs: `workers` of them run at once on threads (XLA releases the GIL;
+on 2 CPU cores one run uses little of the second core, so two at once nearly double the
+throughput, docs/performance.md), with the same samples and ranking as one after another.
 
 `cma_search(loss, z0, ...)` returns the best point evaluated; the fit then starts there.
 """
@@ -20,12 +23,14 @@ import dataclasses
 import math
 import os
 import pickle
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
 
-__all__ = ["SearchResult", "cma_search", "default_population"]
+__all__ = ["SearchResult", "cma_search", "default_population", "default_workers",
+           "evaluate"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,6 +61,31 @@ def default_population(n_params: int) -> int:
     return 4 + int(3 * math.log(n_params))
 
 
+def default_workers() -> int:
+    """Runs at once by default: the CPU cores this process may use on the CPU backend (each
+    XLA:CPU run of a calibration scene keeps about one core busy), 1 on an accelerator."""
+    import jax
+
+    if jax.default_backend() != "cpu":
+        return 1
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def evaluate(loss: Callable[[np.ndarray], float], zs: Sequence[np.ndarray],
+             workers: int = 1) -> list[float]:
+    """`[float(loss(z)) for z in zs]`, `workers` at a time on threads (same values, same
+    order; `loss` must be safe to call from threads, as a jitted JAX function is)."""
+    if workers < 1:
+        raise ValueError(f"workers = {workers} is out of range: allowed >= 1")
+    if workers == 1 or len(zs) < 2:
+        return [float(loss(z)) for z in zs]
+    with ThreadPoolExecutor(max_workers=min(workers, len(zs))) as pool:
+        return [float(v) for v in pool.map(loss, zs)]
+
+
 def _ranked(values: list[float]) -> list[float]:
     """The generation's losses with each non-finite one put behind every finite one (CMA-ES
     needs an ordering)."""
@@ -74,7 +104,8 @@ def _save(path, payload: dict[str, Any]) -> None:
 def cma_search(loss: Callable[[np.ndarray], float], z0: np.ndarray, *, sigma: float = 0.3,
                generations: int = 20, population: int | None = None, seed: int = 0,
                state_file: str | os.PathLike | None = None, resume: bool = False,
-               callback: Callable[[int, dict[str, Any]], None] | None = None) -> SearchResult:
+               callback: Callable[[int, dict[str, Any]], None] | None = None,
+               workers: int = 1) -> SearchResult:
     """Minimise `loss(z)` (z (P,) latent, one forward run per call) by CMA-ES from mean `z0`.
 
     `sigma`: initial sampling step in latent units (0.3 ~ 30 % of a log-scaled parameter, the
@@ -85,7 +116,9 @@ def cma_search(loss: Callable[[np.ndarray], float], z0: np.ndarray, *, sigma: fl
     `resume=True` continues a stopped search with the same samples (up to the round-off of
     the saved covariance). `callback(g, info)` runs after each generation g with the best
     loss and point so far and the generation's median loss and sample spread. A non-finite
-    loss is ranked behind every finite one (and never becomes the best point).
+    loss is ranked behind every finite one (and never becomes the best point). `workers`:
+    a generation's samples evaluated that many at a time (`evaluate`; the result does not
+    depend on it).
     """
     import cmaes
 
@@ -97,6 +130,8 @@ def cma_search(loss: Callable[[np.ndarray], float], z0: np.ndarray, *, sigma: fl
     pop = population or default_population(z0.size)
     if pop < 2:
         raise ValueError(f"population = {pop} is out of range: allowed >= 2")
+    if workers < 1:
+        raise ValueError(f"workers = {workers} is out of range: allowed >= 1")
     if resume and state_file is not None and os.path.exists(state_file):
         with open(state_file, "rb") as fh:
             st = pickle.load(fh)
@@ -116,12 +151,9 @@ def cma_search(loss: Callable[[np.ndarray], float], z0: np.ndarray, *, sigma: fl
         # the library's pickle does not keep its random state: a seed per generation makes a
         # resumed search draw the samples the uninterrupted one would
         es.reseed_rng(seed * 1_000_003 + st["generation"])
-        zs, values = [], []
-        for _ in range(es.population_size):
-            z = np.asarray(es.ask(), np.float64)
-            value = float(loss(z))
-            zs.append(z)
-            values.append(value)
+        zs = [np.asarray(es.ask(), np.float64) for _ in range(es.population_size)]
+        values = evaluate(loss, zs, workers)
+        for z, value in zip(zs, values, strict=True):
             st["evaluations"] += 1
             st["points"].append(z)
             st["losses"].append(value)

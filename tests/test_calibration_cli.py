@@ -334,8 +334,24 @@ def test_cli_search_dtype_needs_a_search(tmp_path):
         cli.main_calibrate(cli.parse_args(_argv(tmp_path / "f", "--search-dtype", "float32")))
 
 
+def test_cli_search_workers_change_nothing_but_the_speed(tmp_path, capsys):
+    """`--workers 1` and `--workers 3`: the same samples, losses and fit (the runs of a
+    generation go three at a time on threads); fit.json records the count."""
+    base = ("--iterations", "0", "--search", "1", "--search-population", "6", "--no-figures",
+            "--start", "cohesion_MPa=12")
+    res = {}
+    for n in (1, 3):
+        out = tmp_path / f"w{n}"
+        assert cli.main_calibrate(cli.parse_args(_argv(out, *base, "--workers", str(n)))) == 0
+        res[n] = json.loads((out / "fit.json").read_text())
+        assert res[n]["search"]["workers"] == n and f"({n} at once)" in capsys.readouterr().out
+    assert res[3]["search"]["points"] == res[1]["search"]["points"]
+    assert res[3]["search"]["losses"] == res[1]["search"]["losses"]
+    assert res[3]["parameters"] == res[1]["parameters"] and res[3]["loss"] == res[1]["loss"]
+
+
 @pytest.mark.parametrize("opt, value", [("--search", "-1"), ("--search-population", "1"),
-                                        ("--spread", "0.0")])
+                                        ("--spread", "0.0"), ("--workers", "0")])
 def test_cli_search_options_out_of_range(tmp_path, opt, value):
     with pytest.raises(ValueError, match=f"^{opt} = {value} is out of range: allowed"):
         cli.main_calibrate(cli.parse_args(_argv(tmp_path / "f", opt, value)))

@@ -1,7 +1,9 @@
 """The CMA-ES first stage (calibration.search): finds the global minimum of a rugged loss
-where a local descent stops in the nearest pit, resumes identically, ranks NaN losses last."""
+where a local descent stops in the nearest pit, resumes identically, ranks NaN losses last,
+runs a generation's samples at once on threads with the same result."""
 
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -62,9 +64,32 @@ def test_nan_losses_rank_last_and_never_win():
         assert abs(res.z[0] - 0.2) < 0.02 and abs(res.z[1]) < 0.02
 
 
+def test_workers_run_samples_at_once_with_the_same_result():
+    """`workers=3`: three samples are inside the loss together (a barrier of 3 that a
+    one-after-another search would never pass), and every sample, loss and the best point
+    are those of the sequential search."""
+    barrier, calls = threading.Barrier(3, timeout=60), []
+
+    def met(z):
+        if calls:  # the start is evaluated alone, before the generations
+            barrier.wait()  # BrokenBarrierError unless three calls overlap
+        calls.append(1)
+        return rugged(z)
+
+    z0 = np.array([0.3, -0.25, 0.28, -0.22])
+    one = search.cma_search(rugged, z0, generations=8, population=6, seed=2)
+    par = search.cma_search(met, z0, generations=8, population=6, seed=2, workers=3)
+    np.testing.assert_array_equal(par.points, one.points)
+    np.testing.assert_array_equal(par.losses, one.losses)
+    np.testing.assert_array_equal(par.z, one.z)
+    assert par.history == one.history
+    assert search.evaluate(rugged, list(one.points[:5]), workers=2) == list(one.losses[:5])
+
+
 @pytest.mark.parametrize("kw, field", [({"generations": -1}, "generations"),
                                        ({"sigma": 0.0}, "sigma"),
-                                       ({"population": 1}, "population")])
+                                       ({"population": 1}, "population"),
+                                       ({"workers": 0}, "workers")])
 def test_bad_settings_name_the_field(kw, field):
     with pytest.raises(ValueError, match=f"^{field} = .* out of range: allowed"):
         search.cma_search(rugged, np.zeros(2), **kw)
