@@ -292,12 +292,13 @@ def test_cli_search_stage_records_and_resumes(tmp_path, capsys):
     fit.json records the search, a rerun with --resume draws nothing new."""
     out = tmp_path / "fit"
     base = ("--iterations", "0", "--search", "2", "--search-population", "4", "--no-figures",
-            "--start", "cohesion_MPa=12")
+            "--start", "cohesion_MPa=12", "--workers", "3")
     assert cli.main_calibrate(cli.parse_args(_argv(out, *base))) == 0
     res = json.loads((out / "fit.json").read_text())
     printed = capsys.readouterr().out
     s = res["search"]
     assert s["generations"] == 2 and s["evaluations"] == 1 + 2 * 4
+    assert s["workers"] == 3 and "9 float64 runs (3 at once)" in printed
     assert len(s["history"]["best_loss"]) == 3 and s["loss"] <= s["history"]["best_loss"][0]
     assert res["loss"] == pytest.approx(s["loss"], rel=1e-9)  # zero iterations from its point
     assert res["screened_start"] == pytest.approx(s["values"], rel=1e-12)
@@ -332,22 +333,6 @@ def test_cli_search_in_float32_then_the_fit_in_the_case_precision(tmp_path, caps
 def test_cli_search_dtype_needs_a_search(tmp_path):
     with pytest.raises(ValueError, match="^--search-dtype float32 without --search: allowed"):
         cli.main_calibrate(cli.parse_args(_argv(tmp_path / "f", "--search-dtype", "float32")))
-
-
-def test_cli_search_workers_change_nothing_but_the_speed(tmp_path, capsys):
-    """`--workers 1` and `--workers 3`: the same samples, losses and fit (the runs of a
-    generation go three at a time on threads); fit.json records the count."""
-    base = ("--iterations", "0", "--search", "1", "--search-population", "6", "--no-figures",
-            "--start", "cohesion_MPa=12")
-    res = {}
-    for n in (1, 3):
-        out = tmp_path / f"w{n}"
-        assert cli.main_calibrate(cli.parse_args(_argv(out, *base, "--workers", str(n)))) == 0
-        res[n] = json.loads((out / "fit.json").read_text())
-        assert res[n]["search"]["workers"] == n and f"({n} at once)" in capsys.readouterr().out
-    assert res[3]["search"]["points"] == res[1]["search"]["points"]
-    assert res[3]["search"]["losses"] == res[1]["search"]["losses"]
-    assert res[3]["parameters"] == res[1]["parameters"] and res[3]["loss"] == res[1]["loss"]
 
 
 @pytest.mark.parametrize("opt, value", [("--search", "-1"), ("--search-population", "1"),

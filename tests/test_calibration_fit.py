@@ -38,6 +38,17 @@ def twin():
     return fit.Problem(s.model, s.params, st, s.n_steps, specs, stations, target)
 
 
+def test_forward_runs_on_threads_equal_the_runs_one_after_another(twin):
+    """`search.evaluate` (the search's and the screening's `--workers`): the solver's jitted
+    runs called from three threads at once give the sequential losses, bit for bit."""
+    from calibration import search, starts
+
+    z0 = twin.latent(TRUTH)
+    zs = [z0 + d for d in np.linspace(-0.2, 0.2, 6)[:, None] * np.array([1, -1, 1, -1])]
+    loss = lambda z: starts._loss(twin, z)  # noqa: E731
+    assert search.evaluate(loss, zs, workers=3) == [loss(z) for z in zs]
+
+
 def test_twin_experiment_recovers_four_parameters(twin, tmp_path):
     z0 = twin.latent(TRUTH * START_FACTORS)
     res = fit.fit(twin, z0, method="lm", iterations=25, state_file=tmp_path / "lm.json")
