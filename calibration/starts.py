@@ -62,20 +62,21 @@ def _search(args, problem, z0, out: Path, k: int) -> tuple[np.ndarray, dict]:
         print(f"  search generation {g}: best loss {info['loss']:.4e} (median "
               f"{info['median_loss']:.4e}, spread {info['spread']:.3f})  {vals}", flush=True)
 
+    n_workers = _workers(args)
     res = search.cma_search(lambda z: _loss(problem, z), z0,
                             sigma=args.spread, generations=args.search, population=pop,
                             seed=args.seed + k, state_file=out / _suffix("search_state.pkl", k),
-                            resume=args.resume, callback=progress, workers=workers(args))
+                            resume=args.resume, callback=progress, workers=n_workers)
     dtype = str(np.dtype(problem.dtype))
     print(f"search {k}: {res.message} after {res.generations} generations of {pop}, "
-          f"{res.evaluations} {dtype} runs ({workers(args)} at once): loss "
+          f"{res.evaluations} {dtype} runs ({n_workers} at once): loss "
           f"{res.history['best_loss'][0]:.4e} -> {res.loss:.4e}; fitting from its best point")
     values = dict(zip(names, problem.values(res.z).tolist(), strict=True))
     return res.z, {**res.as_dict(), "population": pop, "values": values, "dtype": dtype,
-                   "workers": workers(args)}
+                   "workers": n_workers}
 
 
-def workers(args) -> int:
+def _workers(args) -> int:
     """Forward runs at once: `--workers`, else `search.default_workers()`."""
     from calibration import search
 
@@ -95,7 +96,7 @@ def _screened(args, problem, z0) -> np.ndarray:
     from calibration import fit, search
 
     cands = fit.random_starts(z0, args.screen, args.spread, args.seed + 1000)
-    losses = search.evaluate(lambda c: _loss(problem, c), cands, workers(args))
+    losses = search.evaluate(lambda c: _loss(problem, c), cands, _workers(args))
     print("screened starts: loss " + ", ".join(f"{v:.4g}" for v in losses)
           + f"; fitting from start {int(np.argmin(losses))}")
     return cands[int(np.argmin(losses))]
