@@ -16,7 +16,8 @@ rock, weighted by the seed scatter (calibration/ensemble.py, docs/calibration.md
 
 Prints and writes report.txt: the table (value, std or 'unbounded', 3-sigma interval, start,
 bounds, at-bound flag), chi^2 and reduced chi^2, the correlation matrix, the parameter
-combinations the data determine and the warnings (calibration/report.py). Writes into --out:
+combinations the data determine and the warnings (calibration/report.py); every interval is
+checked against the loss at its ends (calibration/interval_check.py). Writes into --out:
 fit.json (all of that, the status 'converged' / 'stalled' / 'iteration limit', the loss
 history, loss terms, sensitivity, the command line, every --set, the resolved case(s) and the
 versions), fitted_case.toml (`rocksph run` of it reproduces the fitted curve; one per --joint
@@ -186,7 +187,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
     """Run the calibration described by parsed arguments; returns the exit status (0)."""
     options.check_args(args)
 
-    from calibration import analysis, fit, losses, plots, report, transforms
+    from calibration import analysis, fit, interval_check, losses, plots, report, transforms
     from rocksph_jax.case import config
     from rocksph_jax.io import atomic_path
 
@@ -225,8 +226,6 @@ def main_calibrate(args: argparse.Namespace) -> int:
             args, parts, problem, best, lambda pb, z, k: _refit(args, pb, z, out, k))
     r, Jz, _, _ = problem.outputs_jacobian(best.z)
     rep = report.uncertainty(specs, best.z, r, Jz, absolute_sigma=bool(args.ensemble))
-    if args.ensemble:
-        ensemble_cli.check_intervals(problem, best.z, rep)
     fits = [p.problem.curve(best.z) for p in parts]  # (stations, record strain, stress) each
     # each restart's test at the stated noise, in order, and whether two agreed
     restarts: dict[str, Any] = {"misfit": restart_stats, "agreed": False}
@@ -239,6 +238,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
         unconfirmed = misfit.confirmation(restart_stats)
         if unconfirmed is not None:
             rep["warnings"].append(unconfirmed)
+    interval_check.check_intervals(problem, best.z, rep, r, Jz)  # after the misfit test
     report.other_minima(rep, fits_done.values, fits_done.losses)
     prof = _profile(args, problem, best.z, rep, specs)
     if prof is not None:  # the refitted points: where else the loss is as low

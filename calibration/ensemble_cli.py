@@ -10,8 +10,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["add_arguments", "from_args", "refresh", "check_unused", "check_intervals",
-           "CURVATURE_FRACTION"]
+__all__ = ["add_arguments", "from_args", "refresh", "check_unused"]
 
 
 def add_arguments(p) -> None:
@@ -88,40 +87,3 @@ def check_unused(args) -> None:
         if val != default:
             raise ValueError(f"{opt} = {val} without --ensemble: allowed only with --ensemble N "
                              "(N >= 2)")
-
-
-# a Laplace interval whose end raises chi^2 (in units of the covariance scale) by less than
-# this fraction of level^2 is flagged (a linear model raises it by >= level^2 there)
-CURVATURE_FRACTION = 0.25
-
-
-def check_intervals(problem, z, rep: dict[str, Any]) -> None:
-    """Test each reported Laplace interval against the loss itself: chi^2 at both 3-sigma ends
-    (the others held; 2 forward ensemble runs per parameter). For a linear model it rises by
-    >= level^2 there; past the peak the Jacobian of a cracking cascade can be far steeper than
-    the loss, and the interval far too narrow. Where the rise is below CURVATURE_FRACTION x
-    level^2 at either end, the parameter is flagged and reported unbounded (in place, `rep`).
-    """
-    from calibration import report
-
-    z = np.asarray(z, np.float64)
-    level2, scale = rep["level"] ** 2, rep["covariance_scale"]
-    rep["interval_check"] = {}
-    for i, (name, iv) in enumerate(zip(rep["names"], list(rep["interval"]), strict=True)):
-        if iv is None:
-            continue
-        rises = []
-        for end in iv:
-            x = problem.values(z).copy()
-            x[i] = end
-            chi2 = float(np.sum(problem.residuals(problem.latent(x)) ** 2))
-            rises.append((chi2 - rep["chi2"]) / scale)
-        rep["interval_check"][name] = {"interval": iv, "delta_chi2": rises,
-                                       "expected_at_least": level2}
-        if min(rises) < CURVATURE_FRACTION * level2:
-            report.unbound(rep, i, "interval too narrow")
-            rep["warnings"].append(
-                f"{name}: chi^2 rises by only {min(rises):.3g} (expected >= {level2:g}) at an "
-                f"end of its {rep['level']:g}-sigma Laplace interval [{iv[0]:.5g}, {iv[1]:.5g}]: "
-                "the Jacobian is steeper than the loss (post-peak cracking); reported unbounded, "
-                "see --profile")

@@ -1,6 +1,7 @@
 """The fit report's intervals on noisy twins of the tiny scene: every 3-sigma interval covers the
-truth, the intervals are informative (not 'unbounded', < 25 % wide), and degenerate parameters
-are flagged instead of given tiny intervals.
+truth, the intervals are informative (not 'unbounded', < 25 % wide) and survive the check
+against the loss at their ends (calibration/interval_check.py), and degenerate parameters are
+flagged instead of given tiny intervals.
 
 Count: 5 twins x 2 parameters = 10 intervals. Were the intervals honest Gaussian 3-sigma ones,
 all 10 cover with probability 0.9973^10 = 0.97; the seeds are fixed, so the test is
@@ -15,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calibration import curves, fit, losses, make_synthetic, report, transforms
+from calibration import curves, fit, interval_check, losses, make_synthetic, report, transforms
 from rocksph_jax.sph import integrate
 
 NAMES = ["cohesion_MPa", "tensile_strength_MPa"]
@@ -48,6 +49,7 @@ def test_noisy_twins_three_sigma_intervals_cover_the_truth(scene):
                       iterations=20)
         r, J, _, _ = pb.outputs_jacobian(res.z)
         rep = report.uncertainty(specs, res.z, r, J)
+        interval_check.check_intervals(pb, res.z, rep, r, J)  # the loss agrees at the ends
         assert rep["warnings"] == [], rep["warnings"]
         for name, t, iv, sd in zip(NAMES, truth, rep["interval"], rep["std"], strict=True):
             assert iv is not None and iv[0] <= t <= iv[1], (seed, name, t, iv)
