@@ -1,0 +1,159 @@
+"""The calibration twins' loss at given points: realization spread and the interval check (no fits).
+
+    python benchmarks/twin_points.py --scenes issue --realization=0,0,0,0 \
+        --realization=-7.10,50.2,2.18,18.6 [--samples 8] [--radius 0.002] [--json]
+    python benchmarks/twin_points.py --scenes issue --interval-check=0.69,-4.91,1.54,-0.86
+
+Points are given as relative errors (%) of cohesion_MPa, softening_threshold,
+tensile_strength_MPa and weibull_m against the truth, on the noisy target of
+benchmarks/calibration.py (same scenes, same --work folder and --noise-mpa, float64).
+
+--realization E: the fit's loss and the station curve at the point and at --samples points
+around it, each at a seeded random latent offset of norm --radius (0.002: ~0.1 % of each
+parameter). Printed: the loss at the point and over the samples (mean, min, max), the station
+RMS misfit (MPa) against the target, and the samples' station std (MPa, ddof 1) before and
+after the measured peak. Where the std past the peak exceeds the stated noise, the curve there
+is one realization of a crack sequence that a 0.1 % change replaces: a fit cannot be judged by
+station-level agreement there (docs/calibration.md, "The ~800-particle twin: one realization").
+
+--interval-check E: the report's Laplace intervals at the point (forward-mode Jacobian) and the
+check of calibration/interval_check.py: the loss's rise at both ends of each interval against
+its quadratic model's, whether the interval covers the truth, and the flag the check sets.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+
+def _twins():
+    """benchmarks/calibration.py as a module (its name is the package's)."""
+    spec = importlib.util.spec_from_file_location("calibration_benchmark", HERE / "calibration.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def realization(prob, truth, point, errors_pct: list[float], samples: int, radius: float,
+                seed: int = 5, workers: int = 2) -> dict:
+    """Loss, station RMS misfit (MPa) and station std (MPa) over `samples` latent offsets of
+    norm `radius` around the point of `errors_pct`."""
+    rng = np.random.default_rng(seed)
+    dirs = rng.standard_normal((samples, len(truth)))
+    dirs *= radius / np.linalg.norm(dirs, axis=1, keepdims=True)
+    z0 = point(prob, truth, errors_pct)
+    with ThreadPoolExecutor(workers) as ex:
+        ys = np.array(list(ex.map(prob.stress, [z0] + [z0 + d for d in dirs])))
+    meas = np.asarray(prob.target.stress)
+    loss = [float(np.sum(prob.residuals_of(y) ** 2)) for y in ys]
+    rms = np.sqrt(np.mean((ys - meas) ** 2, axis=1)) / 1e6
+    sd = np.std(ys[1:], axis=0, ddof=1) / 1e6
+    post = np.arange(meas.size) > int(np.argmax(meas))
+    return {"errors_pct": errors_pct, "radius": radius, "samples": samples,
+            "loss": loss[0], "loss_samples": loss[1:], "rms_MPa": float(rms[0]),
+            "rms_samples_MPa": rms[1:].tolist(), "station_std_MPa": sd.tolist(),
+            "std_pre_peak_MPa": float(np.sqrt(np.mean(sd[~post] ** 2))),
+            "std_post_peak_MPa": float(np.sqrt(np.mean(sd[post] ** 2))),
+            "std_max_MPa": float(sd.max())}
+
+
+def interval_check(prob, truth, point, errors_pct: list[float]) -> dict:
+    """The report's intervals at the point, the interval check's rises, coverage, flags."""
+    from calibration import interval_check as check
+    from calibration import report
+
+    z = point(prob, truth, errors_pct)
+    r, Jz, _, _ = prob.outputs_jacobian(z)
+    rep = report.uncertainty(prob.specs, z, r, Jz)
+    laplace = list(rep["interval"])
+    check.check_intervals(prob, z, rep, r, Jz)
+    return {"errors_pct": errors_pct, "names": rep["names"], "truth": list(map(float, truth)),
+            "laplace": laplace, "covers": [None if iv is None else bool(iv[0] <= t <= iv[1])
+                                           for iv, t in zip(laplace, truth, strict=True)],
+            "check": rep["interval_check"], "flags": rep["flags"]}
+
+
+def _print_realization(scene: str, rows: list[dict]) -> None:
+    r0 = rows[0]
+    print(f"scene {scene}: {r0['samples']} samples at latent radius {r0['radius']:g} around "
+          "each point (loss = the fit's; RMS and std in MPa)")
+    print(f"{'point (errors %)':<34}{'loss':>10}{'samples mean':>14}{'min':>10}{'max':>10}"
+          f"{'RMS':>8}{'RMS samples':>14}{'std pre':>9}{'std post':>9}{'std max':>9}")
+    for r in rows:
+        ls, rs = np.array(r["loss_samples"]), np.array(r["rms_samples_MPa"])
+        print(f"{str(r['errors_pct']):<34}{r['loss']:>10.3g}{ls.mean():>14.3g}{ls.min():>10.3g}"
+              f"{ls.max():>10.3g}{r['rms_MPa']:>8.3f}{f'{rs.min():.3f}-{rs.max():.3f}':>14}"
+              f"{r['std_pre_peak_MPa']:>9.3f}{r['std_post_peak_MPa']:>9.3f}"
+              f"{r['std_max_MPa']:>9.3f}")
+
+
+def _print_check(scene: str, rows: list[dict]) -> None:
+    print(f"scene {scene}: Laplace intervals at the point and the loss at their ends "
+          "(delta chi^2 in the report's scale: actual / quadratic model)")
+    for r in rows:
+        print(f"point {r['errors_pct']}:")
+        for name, t, iv, cov, flags in zip(r["names"], r["truth"], r["laplace"], r["covers"],
+                                           r["flags"], strict=True):
+            c = r["check"].get(name)
+            rises = ("-" if c is None else "  ".join(
+                f"{a:.3g} / {m:.3g}" for a, m in zip(c["delta_chi2"], c["delta_chi2_model"],
+                                                     strict=True)))
+            ivs = "unbounded" if iv is None else f"[{iv[0]:.5g}, {iv[1]:.5g}]"
+            print(f"  {name:<22} truth {t:<10.5g} {ivs:<24} covers "
+                  f"{'-' if cov is None else ('yes' if cov else 'NO'):<4} {rises:<34} "
+                  f"{', '.join(flags) or 'kept'}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", default="issue", help="one scene: tiny or issue")
+    ap.add_argument("--work", default="/tmp/rocksph_calibration_benchmark")
+    ap.add_argument("--noise-mpa", type=float, default=0.1)
+    ap.add_argument("--realization", action="append", default=[], metavar="E1,E2,E3,E4")
+    ap.add_argument("--interval-check", action="append", default=[], metavar="E1,E2,E3,E4")
+    ap.add_argument("--samples", type=int, default=8)
+    ap.add_argument("--radius", type=float, default=0.002)
+    ap.add_argument("--quick", action="store_true", help="tiny scene, the truth, 4 samples")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    scene = "tiny" if args.quick else args.scenes
+    if scene not in ("tiny", "issue"):
+        ap.error(f"--scenes {scene!r}: allowed tiny or issue (one curve)")
+    if args.samples < 2 or not args.radius > 0:
+        ap.error("--samples: allowed >= 2; --radius: allowed > 0 (latent units)")
+    if args.quick and not (args.realization or args.interval_check):
+        args.realization, args.samples = ["0,0,0,0"], 4
+    if not (args.realization or args.interval_check):
+        ap.error("give --realization and / or --interval-check (a point each)")
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    tw = _twins()
+    prob, truth = tw._problem(scene, Path(args.work), args.noise_mpa)
+    out = {"scene": scene,
+           "realization": [realization(prob, truth, tw._point, tw._errors(t, "--realization"),
+                                       args.samples, args.radius) for t in args.realization],
+           "interval_check": [interval_check(prob, truth, tw._point,
+                                             tw._errors(t, "--interval-check"))
+                              for t in args.interval_check]}
+    if out["realization"]:
+        _print_realization(scene, out["realization"])
+    if out["interval_check"]:
+        _print_check(scene, out["interval_check"])
+    if args.json:
+        print(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
