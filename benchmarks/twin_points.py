@@ -11,10 +11,12 @@ benchmarks/calibration.py (same scenes, same --work folder and --noise-mpa, floa
 --realization E: the fit's loss and the station curve at the point and at --samples points
 around it, each at a seeded random latent offset of norm --radius (0.002: ~0.1 % of each
 parameter). Printed: the loss at the point and over the samples (mean, min, max), the station
-RMS misfit (MPa) against the target, and the samples' station std (MPa, ddof 1) before and
-after the measured peak. Where the std past the peak exceeds the stated noise, the curve there
-is one realization of a crack sequence that a 0.1 % change replaces: a fit cannot be judged by
-station-level agreement there (docs/calibration.md, "The ~800-particle twin: one realization").
+RMS misfit (MPa) against the target of the point, of each sample and of the samples' mean
+curve, and the samples' station std (MPa, ddof 1) before and after the measured peak. Where
+the std past the peak exceeds the stated noise, the curve there is one realization of a crack
+sequence that a 0.1 % change replaces: one run's stations there cannot rank two points, the
+mean over such realizations can (docs/calibration.md, "The ~800-particle twin: one
+realization past the drop").
 
 --interval-check E: the report's Laplace intervals at the point (forward-mode Jacobian) and the
 check of calibration/interval_check.py: the loss's rise at both ends of each interval against
@@ -57,11 +59,13 @@ def realization(prob, truth, point, errors_pct: list[float], samples: int, radiu
     meas = np.asarray(prob.target.stress)
     loss = [float(np.sum(prob.residuals_of(y) ** 2)) for y in ys]
     rms = np.sqrt(np.mean((ys - meas) ** 2, axis=1)) / 1e6
+    rms_mean = float(np.sqrt(np.mean((ys[1:].mean(axis=0) - meas) ** 2)) / 1e6)
     sd = np.std(ys[1:], axis=0, ddof=1) / 1e6
     post = np.arange(meas.size) > int(np.argmax(meas))
     return {"errors_pct": errors_pct, "radius": radius, "samples": samples,
             "loss": loss[0], "loss_samples": loss[1:], "rms_MPa": float(rms[0]),
-            "rms_samples_MPa": rms[1:].tolist(), "station_std_MPa": sd.tolist(),
+            "rms_samples_MPa": rms[1:].tolist(), "rms_of_mean_MPa": rms_mean,
+            "station_std_MPa": sd.tolist(),
             "std_pre_peak_MPa": float(np.sqrt(np.mean(sd[~post] ** 2))),
             "std_post_peak_MPa": float(np.sqrt(np.mean(sd[post] ** 2))),
             "std_max_MPa": float(sd.max())}
@@ -88,12 +92,13 @@ def _print_realization(scene: str, rows: list[dict]) -> None:
     print(f"scene {scene}: {r0['samples']} samples at latent radius {r0['radius']:g} around "
           "each point (loss = the fit's; RMS and std in MPa)")
     print(f"{'point (errors %)':<34}{'loss':>10}{'samples mean':>14}{'min':>10}{'max':>10}"
-          f"{'RMS':>8}{'RMS samples':>14}{'std pre':>9}{'std post':>9}{'std max':>9}")
+          f"{'RMS':>8}{'RMS samples':>14}{'RMS mean':>9}{'std pre':>9}{'std post':>9}"
+          f"{'std max':>9}")
     for r in rows:
         ls, rs = np.array(r["loss_samples"]), np.array(r["rms_samples_MPa"])
         print(f"{str(r['errors_pct']):<34}{r['loss']:>10.3g}{ls.mean():>14.3g}{ls.min():>10.3g}"
               f"{ls.max():>10.3g}{r['rms_MPa']:>8.3f}{f'{rs.min():.3f}-{rs.max():.3f}':>14}"
-              f"{r['std_pre_peak_MPa']:>9.3f}{r['std_post_peak_MPa']:>9.3f}"
+              f"{r['rms_of_mean_MPa']:>9.3f}{r['std_pre_peak_MPa']:>9.3f}{r['std_post_peak_MPa']:>9.3f}"
               f"{r['std_max_MPa']:>9.3f}")
 
 
