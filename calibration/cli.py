@@ -135,6 +135,18 @@ def _residuals_mpa(parts, stresses_pa) -> list[np.ndarray]:
     return [(y - p.station_stress) / 1e6 for y, p in zip(stresses_pa, parts, strict=True)]
 
 
+def _realization(args, problem, z, residuals_mpa) -> dict[str, Any] | None:
+    """calibration/realization.py's spread around a fit that fails the misfit test (None for
+    a fit that passes it, and with --realization 0)."""
+    from calibration import misfit, realization
+
+    if not args.realization or misfit.statistics(residuals_mpa, args.noise_mpa,
+                                                 len(z))["consistent"]:
+        return None
+    return realization.spread(problem, z, args.realization, seed=args.seed,
+                              workers=starts.workers(args))
+
+
 def _restart_rule(args, parts) -> tuple[Callable | None, list[dict]]:
     """With --noise-mpa (and no ensemble): the rule that ends the restarts (`misfit.agree`:
     two fits that pass the noise test of calibration/misfit.py with chi^2 within 9), and the
@@ -230,10 +242,17 @@ def main_calibrate(args: argparse.Namespace) -> int:
     # each restart's test at the stated noise, in order, and whether two agreed
     restarts: dict[str, Any] = {"misfit": restart_stats, "agreed": False}
     if not args.ensemble and args.noise_mpa is not None:
-        from calibration import misfit
+        from calibration import misfit, realization
 
-        misfit.noise_check(rep, _residuals_mpa(parts, [y for y, _, _ in fits]),
-                           args.noise_mpa, len(specs))
+        res_mpa = _residuals_mpa(parts, [y for y, _, _ in fits])
+        spread = _realization(args, problem, best.z, res_mpa)  # None: not measured
+        explained = spread is not None and realization.dominates(spread, args.noise_mpa)
+        misfit.noise_check(rep, res_mpa, args.noise_mpa, len(specs),
+                           realization.ADVICE if explained else misfit.ADVICE)
+        if spread is not None:
+            realization.record(rep["misfit"], spread)
+        if explained:
+            rep["warnings"].append(realization.note(rep["misfit"]))
         restarts["agreed"] = misfit.agree(restart_stats)
         unconfirmed = misfit.confirmation(restart_stats)
         if unconfirmed is not None:

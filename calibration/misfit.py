@@ -34,7 +34,8 @@ import numpy as np
 
 from calibration import report
 
-__all__ = ["REDCHI_MAX", "AGREE_DCHI2", "noise_check", "statistics", "agree", "confirmation"]
+__all__ = ["REDCHI_MAX", "AGREE_DCHI2", "ADVICE", "noise_check", "statistics", "agree",
+           "confirmation"]
 
 REDCHI_MAX = 1.5
 AGREE_DCHI2 = 9.0
@@ -52,11 +53,15 @@ def statistics(residuals_mpa: Sequence[np.ndarray], noise_mpa: float,
             "consistent": chi2 / dof <= REDCHI_MAX}
 
 
+ADVICE = "try --screen 8 or --multi-start 4"
+
+
 def noise_check(rep: dict[str, Any], residuals_mpa: Sequence[np.ndarray], noise_mpa: float,
-                n_params: int) -> dict[str, Any]:
+                n_params: int, advice: str = ADVICE) -> dict[str, Any]:
     """Test the station residuals (one (n_k,) array per curve, MPa) against `noise_mpa`; on
-    failure add a warning and set every std / interval of `rep` (the `report.uncertainty`
-    dict, changed in place) to None. Returns the record stored as rep["misfit"]."""
+    failure add a warning ending in `advice` and set every std / interval of `rep` (the
+    `report.uncertainty` dict, changed in place) to None. Returns the record stored as
+    rep["misfit"]."""
     out = statistics(residuals_mpa, noise_mpa, n_params)
     rms, chi2, dof = out["rms_misfit_MPa"], out["chi2"], out["dof"]
     rep["misfit"] = out
@@ -65,8 +70,7 @@ def noise_check(rep: dict[str, Any], residuals_mpa: Sequence[np.ndarray], noise_
             f"station RMS misfit {rms:.3g} MPa is {rms / noise_mpa:.3g} x the stated noise "
             f"{noise_mpa:.3g} MPa (reduced chi^2 {chi2 / dof:.3g} > {REDCHI_MAX:g} at that "
             "noise): a local minimum, or a model that cannot follow this curve; every interval "
-            "is reported unbounded (they would describe this basin only); try --screen 8 or "
-            "--multi-start 4")
+            f"is reported unbounded (they would describe this basin only); {advice}")
         for i in range(len(rep["std"])):
             report.unbound(rep, i, "misfit > noise")
     return out

@@ -61,6 +61,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="forward runs at once (threads) in the search and the screening "
                         "(default: the CPU cores available on the CPU backend, 1 on a GPU); "
                         "the results do not depend on it")
+    p.add_argument("--realization", type=int, default=8, metavar="K",
+                   help="with --noise-mpa, a fit that fails the misfit test is re-run at K "
+                        "random ~0.1 %% changes of its parameters: where the stations past the "
+                        "peak move by more than the noise (one realization of a crack "
+                        "sequence), the report says so (default 8; 0: off)")
     p.add_argument("--mode", choices=("forward", "reverse", "fd"), default="forward",
                    help="derivatives by jax.jacfwd (default), checkpointed reverse mode, or "
                         "forward differences of latent step --fd-step (fd: the slope on a "
@@ -137,6 +142,9 @@ def check_args(args: argparse.Namespace) -> None:
     if args.search_dtype != "case" and args.ensemble:
         raise ValueError(f"--search-dtype {args.search_dtype} with --ensemble: not available "
                          "(allowed: case)")
+    if args.realization < 0 or args.realization == 1:
+        raise ValueError(f"--realization = {args.realization} is out of range: allowed 0 (off) "
+                         "or >= 2")
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers = {args.workers} is out of range: allowed >= 1")
     if not args.spread > 0:

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SearchResult", "cma_search", "default_population", "default_workers",
+__all__ = ["SearchResult", "cma_search", "default_population", "default_workers", "run_all",
            "evaluate"]
 
 
@@ -74,16 +74,22 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def evaluate(loss: Callable[[np.ndarray], float], zs: Sequence[np.ndarray],
-             workers: int = 1) -> list[float]:
-    """`[float(loss(z)) for z in zs]`, `workers` at a time on threads (same values, same
-    order; `loss` must be safe to call from threads, as a jitted JAX function is)."""
+def run_all(fn: Callable[[np.ndarray], Any], zs: Sequence[np.ndarray],
+            workers: int = 1) -> list[Any]:
+    """`[fn(z) for z in zs]`, `workers` at a time on threads (same values, same order; `fn`
+    must be safe to call from threads, as a jitted JAX function is)."""
     if workers < 1:
         raise ValueError(f"workers = {workers} is out of range: allowed >= 1")
     if workers == 1 or len(zs) < 2:
-        return [float(loss(z)) for z in zs]
+        return [fn(z) for z in zs]
     with ThreadPoolExecutor(max_workers=min(workers, len(zs))) as pool:
-        return [float(v) for v in pool.map(loss, zs)]
+        return list(pool.map(fn, zs))
+
+
+def evaluate(loss: Callable[[np.ndarray], float], zs: Sequence[np.ndarray],
+             workers: int = 1) -> list[float]:
+    """`[float(loss(z)) for z in zs]`, `workers` at a time on threads (`run_all`)."""
+    return [float(v) for v in run_all(loss, zs, workers)]
 
 
 def _ranked(values: list[float]) -> list[float]:

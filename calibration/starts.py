@@ -22,7 +22,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["Fits", "run_fits"]
+__all__ = ["Fits", "run_fits", "workers"]
 
 
 class Fits(NamedTuple):
@@ -62,7 +62,7 @@ def _search(args, problem, z0, out: Path, k: int) -> tuple[np.ndarray, dict]:
         print(f"  search generation {g}: best loss {info['loss']:.4e} (median "
               f"{info['median_loss']:.4e}, spread {info['spread']:.3f})  {vals}", flush=True)
 
-    n_workers = _workers(args)
+    n_workers = workers(args)
     res = search.cma_search(lambda z: _loss(problem, z), z0,
                             sigma=args.spread, generations=args.search, population=pop,
                             seed=args.seed + k, state_file=out / _suffix("search_state.pkl", k),
@@ -76,7 +76,7 @@ def _search(args, problem, z0, out: Path, k: int) -> tuple[np.ndarray, dict]:
                    "workers": n_workers}
 
 
-def _workers(args) -> int:
+def workers(args) -> int:
     """Forward runs at once: `--workers`, else `search.default_workers()`."""
     from calibration import search
 
@@ -96,7 +96,7 @@ def _screened(args, problem, z0) -> np.ndarray:
     from calibration import fit, search
 
     cands = fit.random_starts(z0, args.screen, args.spread, args.seed + 1000)
-    losses = search.evaluate(lambda c: _loss(problem, c), cands, _workers(args))
+    losses = search.evaluate(lambda c: _loss(problem, c), cands, workers(args))
     print("screened starts: loss " + ", ".join(f"{v:.4g}" for v in losses)
           + f"; fitting from start {int(np.argmin(losses))}")
     return cands[int(np.argmin(losses))]

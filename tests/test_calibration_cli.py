@@ -158,18 +158,31 @@ def test_profile_of_the_worst_parameter_in_fit_json(tmp_path, capsys, monkeypatc
         cli.main_calibrate(cli.parse_args(_argv(out, "--profile", "6")))
 
 
-def test_cli_reports_a_fit_short_of_the_noise(tmp_path, capsys):
+def test_cli_reports_a_fit_short_of_the_noise(tmp_path, capsys, monkeypatch):
     """`--noise-mpa` (calibration/misfit.py): zero iterations from a cohesion 20 % low, so the
-    misfit is far above 0.05 MPa: the report warns and every interval is unbounded."""
+    misfit is far above 0.05 MPa: the report warns and every interval is unbounded. The
+    realization check (calibration/realization.py) then runs 4 forward runs around the fit and
+    records their spread; the tiny scene's is below the noise, so the warning path is taken by
+    declaring it dominant (the ~800-particle twin's is: docs/calibration.md)."""
+    from calibration import misfit, realization
+
     out = tmp_path / "fit"
-    args = cli.parse_args(_argv(out, "--iterations", "0", "--screen", "1", "--noise-mpa", "0.05",
-                                "--start", "cohesion_MPa=12", "--no-figures"))
-    assert cli.main_calibrate(args) == 0
+    argv = _argv(out, "--iterations", "0", "--screen", "1", "--noise-mpa", "0.05", "--start",
+                 "cohesion_MPa=12", "--no-figures", "--realization", "4")
+    monkeypatch.setattr(realization, "dominates", lambda spread, noise: True)
+    assert cli.main_calibrate(cli.parse_args(argv)) == 0
     res = json.loads((out / "fit.json").read_text())
     m = res["report"]["misfit"]
     assert not m["consistent"] and m["rms_misfit_MPa"] > 0.5
     assert res["interval_3sigma"] == dict.fromkeys(make_synthetic.TRUTH)
-    assert "local minimum" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "local minimum" in printed and realization.ADVICE in printed
+    assert "warning: realization: 4 runs" in printed and misfit.ADVICE not in printed
+    sp = m["realization"]
+    assert sp["samples"] == 4 and len(sp["rms_misfit_samples_MPa"]) == 4
+    assert 0 <= sp["std_post_peak_MPa"] < 0.05 <= sp["expected_floor_MPa"]  # tiny: not dominant
+    with pytest.raises(ValueError, match="--realization = 1 is out of range"):
+        cli.main_calibrate(cli.parse_args([*argv, "--realization", "1"]))
 
 
 def test_cli_multi_start_stops_when_two_fits_agree(tmp_path, capsys):

@@ -1,0 +1,61 @@
+"""The realization check of a fit that fails the misfit test (calibration/realization.py): the
+spread against its numpy formula on a stand-in problem, the warning only where the spread past
+the peak exceeds the stated noise. The command line: tests/test_calibration_cli.py
+(`test_cli_reports_a_fit_short_of_the_noise`, the tiny scene, whose spread is below the noise:
+recorded, no warning)."""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+
+from calibration import realization
+
+
+def _problem(chaos_mpa: float):
+    """Two 'curves' of 6 stations, peak at station 2: stress (Pa) linear in z before the peak
+    and, after it, plus a term of amplitude `chaos_mpa` that changes on a 1e-4 latent scale."""
+    B = np.arange(12.0).reshape(6, 2) * 1e6
+
+    def stress(z):
+        y = B @ z + 1e6 * np.array([1.0, 3.0, 5.0, 4.0, 4.0, 3.0])
+        y[3:] += chaos_mpa * 1e6 * np.sin(1e4 * (z[0] + 2 * z[1]) + np.arange(3))
+        return y
+
+    target = types.SimpleNamespace(stress=stress(np.zeros(2)))
+    part = types.SimpleNamespace(stress=stress, target=target,
+                                 stations=types.SimpleNamespace(n=6))
+    return types.SimpleNamespace(problems=(part, part)), stress
+
+
+def test_spread_is_the_std_over_seeded_offsets():
+    pb, stress = _problem(0.3)
+    z = np.array([0.1, -0.2])
+    got = realization.spread(pb, z, samples=5, radius=0.002, seed=3, workers=2)
+    dirs = np.random.default_rng(3).standard_normal((5, 2))
+    dirs *= 0.002 / np.linalg.norm(dirs, axis=1, keepdims=True)
+    ys = np.array([np.concatenate([stress(z + d)] * 2) for d in dirs])
+    np.testing.assert_allclose(got["station_std_MPa"], np.std(ys, axis=0, ddof=1) / 1e6,
+                               rtol=1e-12, atol=1e-15)
+    meas = np.concatenate([stress(np.zeros(2))] * 2)
+    np.testing.assert_allclose(got["rms_misfit_samples_MPa"],
+                               np.sqrt(np.mean((ys - meas) ** 2, axis=1)) / 1e6, rtol=1e-12)
+    assert got["std_post_peak_MPa"] > 0.1 > got["std_pre_peak_MPa"]
+    with pytest.raises(ValueError, match="--realization = 1 is out of range"):
+        realization.spread(pb, z, samples=1)
+
+
+@pytest.mark.parametrize("chaos_mpa, warned", [(0.3, True), (0.001, False)])
+def test_warning_only_where_the_spread_exceeds_the_noise(chaos_mpa, warned):
+    pb, _ = _problem(chaos_mpa)
+    sp = realization.spread(pb, np.zeros(2), samples=8, seed=0)
+    misfit = {"noise_MPa": 0.05, "rms_misfit_MPa": 0.4}
+    realization.record(misfit, sp)
+    floor = np.sqrt(0.05**2 + np.mean(np.square(sp["station_std_MPa"])))
+    assert misfit["realization"]["expected_floor_MPa"] == pytest.approx(floor, rel=1e-12)
+    assert realization.dominates(sp, 0.05) == warned
+    if warned:
+        text = realization.note(misfit)
+        assert "one realization of a crack sequence" in text and f"{floor:.3g} MPa" in text
