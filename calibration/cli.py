@@ -135,13 +135,12 @@ def _residuals_mpa(parts, stresses_pa) -> list[np.ndarray]:
     return [(y - p.station_stress) / 1e6 for y, p in zip(stresses_pa, parts, strict=True)]
 
 
-def _realization(args, problem, z, residuals_mpa) -> dict[str, Any] | None:
-    """calibration/realization.py's spread around a fit that fails the misfit test (None for
-    a fit that passes it, and with --realization 0)."""
-    from calibration import misfit, realization
+def _realization(args, problem, z, stats: dict[str, Any]) -> dict[str, Any] | None:
+    """calibration/realization.py's spread around a fit that fails the misfit test (`stats`:
+    its `misfit.statistics`); None for a fit that passes it, and with --realization 0."""
+    from calibration import realization
 
-    if not args.realization or misfit.statistics(residuals_mpa, args.noise_mpa,
-                                                 len(z))["consistent"]:
+    if not args.realization or stats["consistent"]:
         return None
     return realization.spread(problem, z, args.realization, seed=args.seed,
                               workers=starts.workers(args))
@@ -245,10 +244,11 @@ def main_calibrate(args: argparse.Namespace) -> int:
         from calibration import misfit, realization
 
         res_mpa = _residuals_mpa(parts, [y for y, _, _ in fits])
-        spread = _realization(args, problem, best.z, res_mpa)  # None: not measured
+        stats = misfit.statistics(res_mpa, args.noise_mpa, len(specs))
+        spread = _realization(args, problem, best.z, stats)  # None: not measured
         explained = spread is not None and realization.dominates(spread, args.noise_mpa)
         misfit.noise_check(rep, res_mpa, args.noise_mpa, len(specs),
-                           realization.ADVICE if explained else misfit.ADVICE)
+                           realization.ADVICE if explained else misfit.ADVICE, stats)
         if spread is not None:
             realization.record(rep["misfit"], spread)
         if explained:

@@ -57,12 +57,13 @@ ADVICE = "try --screen 8 or --multi-start 4"
 
 
 def noise_check(rep: dict[str, Any], residuals_mpa: Sequence[np.ndarray], noise_mpa: float,
-                n_params: int, advice: str = ADVICE) -> dict[str, Any]:
+                n_params: int, advice: str = ADVICE,
+                stats: dict[str, Any] | None = None) -> dict[str, Any]:
     """Test the station residuals (one (n_k,) array per curve, MPa) against `noise_mpa`; on
     failure add a warning ending in `advice` and set every std / interval of `rep` (the
-    `report.uncertainty` dict, changed in place) to None. Returns the record stored as
-    rep["misfit"]."""
-    out = statistics(residuals_mpa, noise_mpa, n_params)
+    `report.uncertainty` dict, changed in place) to None. `stats`: their `statistics`, if
+    already computed. Returns the record stored as rep["misfit"]."""
+    out = statistics(residuals_mpa, noise_mpa, n_params) if stats is None else stats
     rms, chi2, dof = out["rms_misfit_MPa"], out["chi2"], out["dof"]
     rep["misfit"] = out
     if not out["consistent"]:
