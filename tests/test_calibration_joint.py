@@ -20,11 +20,13 @@ from tests._materials_helpers import rock
 
 FAST = "loading.platen_speed_m_s=1.0"
 SLOW = "loading.platen_speed_m_s=0.1"
-# 24 % and 25 % off: LM alone stalls from 20 % off (m 7.2 -> 8.38): the slow curve's loss is
-# rough on the scale of its crack events; 12 generations of the CMA-ES first stage
-# (`--search`) bring it into the truth's basin (docs/calibration.md, "Joint fits")
-START_M = 6.8
-START_SIGMA_MPA = 15.6  # truth 12.47 MPa at 50 /s
+# 10 % off, inside the truth's basin: this test checks that two rates fitted together
+# determine m (and that the fitted case carries the log10 k they imply). From 20-30 % off LM
+# alone stalls (the slow curve's loss is rough on the scale of its crack events); recovery from
+# there with the CMA-ES first stage (`--search`) is measured by `benchmarks/calibration.py
+# --scenes joint` (docs/calibration.md, "Joint fits"), not repeated here
+START_M = 9.9
+START_SIGMA_MPA = 13.7  # truth 12.47 MPa at 50 /s
 RATE_1_S = 1.0 / 0.02  # the first curve's axial strain rate: platen 1 m/s, 20 mm high
 
 
@@ -35,7 +37,7 @@ def _run(out, *extra):
     return out / "stress_strain.csv"
 
 
-@pytest.mark.slow  # 154 s on 2 quiet cores (73 search runs of both curves, then LM)
+@pytest.mark.slow  # ~60 s on 2 quiet cores (4 screened starts, then LM)
 def test_joint_two_rate_twin_recovers_m(tmp_path, capsys):
     fast, slow = _run(tmp_path / "fast", FAST), _run(tmp_path / "slow", SLOW)
     sets = [a for s in (*make_synthetic.TINY_SETS, FAST) for a in ("--set", s)]
@@ -44,7 +46,7 @@ def test_joint_two_rate_twin_recovers_m(tmp_path, capsys):
             "--joint", f"{make_synthetic.EXAMPLE};{slow};{SLOW}",
             "--fit", "tensile_strength_MPa,weibull_m", "--start", f"weibull_m={START_M}",
             "--start", f"tensile_strength_MPa={START_SIGMA_MPA}",
-            "--method", "lm", "--iterations", "15", "--window", "auto", "--search", "12",
+            "--method", "lm", "--iterations", "15", "--window", "auto",
             "--no-figures",
             "--out", str(out)]
     assert rocksph_cli.main(argv) == 0

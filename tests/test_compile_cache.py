@@ -37,8 +37,20 @@ def test_second_run_compiles_nothing(tmp_path):
     assert a == (tmp_path / "b" / "stress_strain.csv").read_text()  # same program, same numbers
 
 
-def test_cache_off(tmp_path):
+def test_cache_off(tmp_path, monkeypatch):
+    """Switched off (every spelling): `enable` configures nothing and creates no folder. In
+    process: the command line calls `enable` and nothing else of the cache."""
+    import jax
+
+    from rocksph_jax import compile_cache
+
     cache = tmp_path / "cache"
-    res = _run(tmp_path, "c", ROCKSPH_COMPILE_CACHE="off", ROCKSPH_COMPILE_CACHE_DIR=str(cache))
-    assert res.returncode == 0, res.stderr
-    assert not cache.exists()
+    monkeypatch.setenv("ROCKSPH_COMPILE_CACHE_DIR", str(cache))
+    assert jax.config.jax_compilation_cache_dir in (None, "")  # tests/conftest.py: off
+    for word in ("off", "0", "false", "No"):
+        monkeypatch.setenv("ROCKSPH_COMPILE_CACHE", word)
+        assert compile_cache.cache_dir() is None
+        assert compile_cache.enable() is None
+    assert not cache.exists() and jax.config.jax_compilation_cache_dir in (None, "")
+    monkeypatch.setenv("ROCKSPH_COMPILE_CACHE", "on")
+    assert compile_cache.cache_dir() == cache  # the folder it would use when on
