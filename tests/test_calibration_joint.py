@@ -37,7 +37,8 @@ def _run(out, *extra):
     return out / "stress_strain.csv"
 
 
-@pytest.mark.slow  # ~60 s on 2 quiet cores (4 screened starts, then LM)
+@pytest.mark.slow  # 134 s alone on 2 quiet cores (~65 s the two curves' compiles; 4 screened
+# starts, then 3 LM iterations)
 def test_joint_two_rate_twin_recovers_m(tmp_path, capsys):
     fast, slow = _run(tmp_path / "fast", FAST), _run(tmp_path / "slow", SLOW)
     sets = [a for s in (*make_synthetic.TINY_SETS, FAST) for a in ("--set", s)]

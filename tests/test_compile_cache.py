@@ -46,11 +46,15 @@ def test_cache_off(tmp_path, monkeypatch):
 
     cache = tmp_path / "cache"
     monkeypatch.setenv("ROCKSPH_COMPILE_CACHE_DIR", str(cache))
-    assert jax.config.jax_compilation_cache_dir in (None, "")  # tests/conftest.py: off
-    for word in ("off", "0", "false", "No"):
-        monkeypatch.setenv("ROCKSPH_COMPILE_CACHE", word)
-        assert compile_cache.cache_dir() is None
-        assert compile_cache.enable() is None
-    assert not cache.exists() and jax.config.jax_compilation_cache_dir in (None, "")
+    given = jax.config.jax_compilation_cache_dir  # a folder the user gave JAX is left alone
+    jax.config.update("jax_compilation_cache_dir", None)
+    try:
+        for word in ("off", "0", "false", "No"):
+            monkeypatch.setenv("ROCKSPH_COMPILE_CACHE", word)
+            assert compile_cache.cache_dir() is None
+            assert compile_cache.enable() is None
+        assert not cache.exists() and not jax.config.jax_compilation_cache_dir
+    finally:
+        jax.config.update("jax_compilation_cache_dir", given)
     monkeypatch.setenv("ROCKSPH_COMPILE_CACHE", "on")
     assert compile_cache.cache_dir() == cache  # the folder it would use when on
