@@ -52,6 +52,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--search-population", type=int, default=None, metavar="N",
                    help="CMA-ES samples per generation (default 4 + 3 ln P: 8 for 4 "
                         "parameters)")
+    p.add_argument("--search-realizations", type=int, default=0, metavar="K",
+                   help="with --search: each sample's loss is that of the mean curve over K "
+                        "runs at the same K random ~0.1 %% changes of its parameters (K times "
+                        "the runs): past a flawed specimen's main drop one run is one "
+                        "realization of a crack sequence and cannot rank nearby points, the "
+                        "mean can (default 0: one run per sample)")
     p.add_argument("--search-dtype", choices=("case", "float32"), default="case",
                    help="precision of the search's forward runs: the case's (default) or "
                         "float32 (~1.35x faster on 2 CPU cores; its losses agree with float64 "
@@ -139,6 +145,15 @@ def check_args(args: argparse.Namespace) -> None:
     if args.search_dtype != "case" and args.search == 0:
         raise ValueError(f"--search-dtype {args.search_dtype} without --search: allowed only "
                          "with --search G > 0")
+    if args.search_realizations < 0 or args.search_realizations == 1:
+        raise ValueError(f"--search-realizations = {args.search_realizations} is out of range: "
+                         "allowed 0 (off) or >= 2")
+    if args.search_realizations and args.search == 0:
+        raise ValueError(f"--search-realizations {args.search_realizations} without --search: "
+                         "allowed only with --search G > 0")
+    if args.search_realizations and args.ensemble:
+        raise ValueError(f"--search-realizations {args.search_realizations} with --ensemble: "
+                         "not available (allowed: 0; the ensemble mean already averages)")
     if args.search_dtype != "case" and args.ensemble:
         raise ValueError(f"--search-dtype {args.search_dtype} with --ensemble: not available "
                          "(allowed: case)")

@@ -1,5 +1,6 @@
 """Is the misfit the model's own crack sequence? (`rocksph calibrate --noise-mpa S`, a fit that
-fails the misfit test; `--realization K`)
+fails the misfit test; `--realization K`), and a search objective that averages over such
+realizations (`--search-realizations K`).
 
 Past a curve's main drop a scene with many crack events gives a curve that is one realization
 of a crack sequence: a 0.1 % change of any parameter replaces it by another (on the
@@ -19,6 +20,12 @@ and spread together,
 
 and the samples' own RMS misfits; the intervals stay unbounded (the misfit test's verdict is
 not changed). Recorded in fit.json `report.misfit.realization`.
+
+`mean_loss(problem, z, K)` is the search's objective with `--search-realizations K`: the loss
+of the mean station curve over K runs at the same seeded offsets of norm RADIUS around z
+(common offsets for every point, so that two points are compared through the same K
+perturbations). Measured on the ~800-particle twin (docs/calibration.md) the mean ranks points
+that one run cannot: the truth's mean curve is 30 % closer to the target than the fits'.
 """
 
 from __future__ import annotations
@@ -29,8 +36,8 @@ import numpy as np
 
 from calibration import search
 
-__all__ = ["RADIUS", "DEFAULT_SAMPLES", "ADVICE", "spread", "dominates", "record",
-           "note"]
+__all__ = ["RADIUS", "DEFAULT_SAMPLES", "ADVICE", "offsets", "spread", "mean_loss",
+           "dominates", "record", "note"]
 
 RADIUS = 0.002  # latent norm of the offsets: ~0.1 % of each parameter of a log-scaled one
 DEFAULT_SAMPLES = 8
@@ -43,6 +50,12 @@ def _stresses(problem, z: np.ndarray) -> np.ndarray:
     return np.concatenate([np.asarray(p.stress(z), np.float64) for p in problem.problems])
 
 
+def offsets(n_params: int, samples: int, radius: float = RADIUS, seed: int = 0) -> np.ndarray:
+    """(samples, n_params) seeded random latent offsets, each of norm `radius`."""
+    dirs = np.random.default_rng(seed).standard_normal((samples, n_params))
+    return dirs * (radius / np.linalg.norm(dirs, axis=1, keepdims=True))
+
+
 def spread(problem, z, samples: int = DEFAULT_SAMPLES, radius: float = RADIUS, seed: int = 0,
            workers: int = 1) -> dict[str, Any]:
     """Station spread (MPa) over `samples` runs at seeded latent offsets of norm `radius`
@@ -50,8 +63,7 @@ def spread(problem, z, samples: int = DEFAULT_SAMPLES, radius: float = RADIUS, s
     if samples < 2:
         raise ValueError(f"--realization = {samples} is out of range: allowed 0 (off) or >= 2")
     z = np.asarray(z, np.float64)
-    dirs = np.random.default_rng(seed).standard_normal((samples, z.size))
-    dirs *= radius / np.linalg.norm(dirs, axis=1, keepdims=True)
+    dirs = offsets(z.size, samples, radius, seed)
     ys = np.array(search.run_all(lambda zk: _stresses(problem, zk), list(z + dirs), workers))
     meas = np.concatenate([np.asarray(p.target.stress, np.float64) for p in problem.problems])
     post = np.concatenate([np.arange(p.stations.n) > int(np.argmax(np.asarray(p.target.stress)))
@@ -63,6 +75,22 @@ def spread(problem, z, samples: int = DEFAULT_SAMPLES, radius: float = RADIUS, s
             "std_post_peak_MPa": float(np.sqrt(np.mean(sd[post] ** 2))) if post.any() else 0.0,
             "std_max_MPa": float(sd.max()),
             "rms_misfit_samples_MPa": (np.sqrt(np.mean((ys - meas) ** 2, axis=1)) / 1e6).tolist()}
+
+
+def mean_loss(problem, z, samples: int, radius: float = RADIUS, seed: int = 0) -> float:
+    """Sum over the curves of `problem` of the squared residuals of each curve's mean station
+    stress over `samples` runs at z + `offsets(P, samples, radius, seed)` (one after another:
+    the search runs its samples `--workers` at a time)."""
+    if samples < 2:
+        raise ValueError(f"--search-realizations = {samples} is out of range: allowed 0 (off) "
+                         "or >= 2")
+    z = np.asarray(z, np.float64)
+    zs = z + offsets(z.size, samples, radius, seed)
+    total = 0.0
+    for part in problem.problems:
+        mean = np.mean([np.asarray(part.stress(zk), np.float64) for zk in zs], axis=0)
+        total += float(np.sum(part.residuals_of(mean) ** 2))
+    return total
 
 
 def dominates(spread_: dict[str, Any], noise_mpa: float) -> bool:

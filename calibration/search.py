@@ -111,7 +111,7 @@ def cma_search(loss: Callable[[np.ndarray], float], z0: np.ndarray, *, sigma: fl
                generations: int = 20, population: int | None = None, seed: int = 0,
                state_file: str | os.PathLike | None = None, resume: bool = False,
                callback: Callable[[int, dict[str, Any]], None] | None = None,
-               workers: int = 1) -> SearchResult:
+               workers: int = 1, objective: str = "loss") -> SearchResult:
     """Minimise `loss(z)` (z (P,) latent, one forward run per call) by CMA-ES from mean `z0`.
 
     `sigma`: initial sampling step in latent units (0.3 ~ 30 % of a log-scaled parameter, the
@@ -124,7 +124,8 @@ def cma_search(loss: Callable[[np.ndarray], float], z0: np.ndarray, *, sigma: fl
     loss and point so far and the generation's median loss and sample spread. A non-finite
     loss is ranked behind every finite one (and never becomes the best point). `workers`:
     a generation's samples evaluated that many at a time (`evaluate`; the result does not
-    depend on it).
+    depend on it). `objective`: a name for what `loss` computes, saved with the state; a
+    resumed search whose saved name differs is refused (its losses would not compare).
     """
     import cmaes
 
@@ -141,11 +142,15 @@ def cma_search(loss: Callable[[np.ndarray], float], z0: np.ndarray, *, sigma: fl
     if resume and state_file is not None and os.path.exists(state_file):
         with open(state_file, "rb") as fh:
             st = pickle.load(fh)
+        saved = st.get("objective", "loss")
+        if saved != objective:
+            raise ValueError(f"--resume: the saved search ({state_file}) minimised {saved}, "
+                             f"this one {objective}: allowed only with the same objective")
     else:
         first = float(loss(z0))
         st = {"es": cmaes.CMA(mean=z0.copy(), sigma=sigma, population_size=pop, seed=seed),
               "best_z": z0, "best_loss": first if math.isfinite(first) else math.inf,
-              "evaluations": 1, "generation": 0,
+              "evaluations": 1, "generation": 0, "objective": objective,
               "points": [z0], "losses": [first],
               "message": "generation limit",
               "history": {"best_loss": [first], "median_loss": [first], "spread": [sigma]}}

@@ -42,8 +42,8 @@ def _fits(problem, best, results, start, search, records) -> Fits:
     vals = [np.asarray(r.history["values"], np.float64).reshape(-1, len(problem.names))
             for r in results]
     losses = [np.asarray(r.history["loss"], np.float64) for r in results]
-    for rec in records:
-        if rec is not None:
+    for rec in records:  # a mean-curve search's losses are not the fit's: kept apart
+        if rec is not None and not rec.get("realizations"):
             vals.append(np.stack([problem.values(z) for z in rec["points"]]))
             losses.append(np.asarray(rec["losses"], np.float64))
     return Fits(best, results, start, search, np.concatenate(vals), np.concatenate(losses))
@@ -63,17 +63,36 @@ def _search(args, problem, z0, out: Path, k: int) -> tuple[np.ndarray, dict]:
               f"{info['median_loss']:.4e}, spread {info['spread']:.3f})  {vals}", flush=True)
 
     n_workers = workers(args)
-    res = search.cma_search(lambda z: _loss(problem, z), z0,
+    k_real = args.search_realizations
+    res = search.cma_search(_search_loss(problem, k_real, args.seed), z0,
                             sigma=args.spread, generations=args.search, population=pop,
                             seed=args.seed + k, state_file=out / _suffix("search_state.pkl", k),
-                            resume=args.resume, callback=progress, workers=n_workers)
+                            resume=args.resume, callback=progress, workers=n_workers,
+                            objective=_objective(k_real))
     dtype = str(np.dtype(problem.dtype))
+    runs = res.evaluations * max(k_real, 1) * len(problem.problems)
+    what = _objective(k_real)
     print(f"search {k}: {res.message} after {res.generations} generations of {pop}, "
-          f"{res.evaluations} {dtype} runs ({n_workers} at once): loss "
+          f"{runs} {dtype} runs ({n_workers} at once): {what} "
           f"{res.history['best_loss'][0]:.4e} -> {res.loss:.4e}; fitting from its best point")
     values = dict(zip(names, problem.values(res.z).tolist(), strict=True))
     return res.z, {**res.as_dict(), "population": pop, "values": values, "dtype": dtype,
-                   "workers": n_workers}
+                   "workers": n_workers, "realizations": k_real, "runs": runs}
+
+
+def _objective(realizations: int) -> str:
+    return (f"the loss of the mean curve over {realizations} realizations" if realizations
+            else "loss")
+
+
+def _search_loss(problem, realizations: int, seed: int) -> Callable[[np.ndarray], float]:
+    """The search's objective: the fit's loss from one run, or with `realizations` K >= 2
+    the loss of the mean curve over K runs around each point (`realization.mean_loss`)."""
+    if not realizations:
+        return lambda z: _loss(problem, z)
+    from calibration import realization
+
+    return lambda z: realization.mean_loss(problem, z, realizations, seed=seed)
 
 
 def workers(args) -> int:

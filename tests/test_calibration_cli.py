@@ -343,6 +343,29 @@ def test_cli_search_in_float32_then_the_fit_in_the_case_precision(tmp_path, caps
     assert abs(np.sqrt(res["loss"]) - np.sqrt(s["loss"])) <= 1e-3
 
 
+def test_cli_search_over_realizations_counts_its_runs_and_refuses_a_mixed_resume(tmp_path,
+                                                                                   capsys):
+    """`--search-realizations 2`: each CMA-ES sample is the mean curve of 2 runs (the start
+    and 2 samples: 6 runs); its losses are kept out of the fit's pool of other minima; a
+    resume of that search with one run per sample is refused (the losses would not compare)."""
+    out = tmp_path / "fit"
+    base = ("--iterations", "0", "--search", "1", "--search-population", "2", "--no-figures",
+            "--start", "cohesion_MPa=12")
+    argv = _argv(out, *base, "--search-realizations", "2")
+    assert cli.main_calibrate(cli.parse_args(argv)) == 0
+    s = json.loads((out / "fit.json").read_text())["search"]
+    assert s["realizations"] == 2 and s["runs"] == 6 and s["evaluations"] == 3
+    assert "6 float64 runs" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="^--resume: the saved search .* minimised the loss of "
+                                         "the mean curve over 2 realizations, this one loss"):
+        cli.main_calibrate(cli.parse_args(_argv(out, *base, "--resume")))
+    for extra, msg in ((("--search-realizations", "1"), "^--search-realizations = 1 is out"),
+                       (("--search", "0", "--search-realizations", "2"),
+                        "^--search-realizations 2 without --search: allowed")):
+        with pytest.raises(ValueError, match=msg):
+            cli.main_calibrate(cli.parse_args(_argv(tmp_path / "g", *extra)))
+
+
 def test_cli_search_dtype_needs_a_search(tmp_path):
     with pytest.raises(ValueError, match="^--search-dtype float32 without --search: allowed"):
         cli.main_calibrate(cli.parse_args(_argv(tmp_path / "f", "--search-dtype", "float32")))

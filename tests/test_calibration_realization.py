@@ -2,7 +2,8 @@
 spread against its numpy formula on a stand-in problem, the warning only where the spread past
 the peak exceeds the stated noise. The command line: tests/test_calibration_cli.py
 (`test_cli_reports_a_fit_short_of_the_noise`, the tiny scene, whose spread is below the noise:
-recorded, no warning)."""
+recorded, no warning). The search objective `mean_loss` (`--search-realizations K`): against
+its numpy formula, and steadier than one run on a stand-in with a crack-sequence term."""
 
 from __future__ import annotations
 
@@ -59,3 +60,56 @@ def test_warning_only_where_the_spread_exceeds_the_noise(chaos_mpa, warned):
     if warned:
         text = realization.note(misfit)
         assert "one realization of a crack sequence" in text and f"{floor:.3g} MPa" in text
+
+
+class Crackling:
+    """A station curve (32,) that is a linear response to the latent z plus one 'crack
+    sequence': a pseudo-random vector of std 1 drawn afresh for any change of z beyond 1e-9,
+    as past a flawed specimen's drop. The target is the curve at z = 0 (one realization)."""
+
+    def __init__(self, gain: float = 150.0):
+        self.G = gain * np.random.default_rng(0).standard_normal((32, 4)) / np.sqrt(32)
+        self.target = self.stress(np.zeros(4))
+        self.calls = []
+
+    problems = property(lambda self: (self,))
+
+    def stress(self, z):
+        z = np.asarray(z, np.float64)
+        if hasattr(self, "calls"):
+            self.calls.append(z)
+        key = [int(k) % 2**32 for k in np.round(z * 1e9).astype(np.int64)]
+        return self.G @ z + np.random.default_rng(key).standard_normal(32)
+
+    def residuals_of(self, y):
+        return np.asarray(y) - self.target
+
+
+def test_mean_loss_is_the_loss_of_the_mean_curve_at_common_offsets():
+    p = Crackling()
+    z = np.array([0.02, -0.01, 0.03, 0.0])
+    got = realization.mean_loss(p, z, 5, seed=3)
+    offs = realization.offsets(4, 5, realization.RADIUS, 3)
+    assert np.allclose(np.linalg.norm(offs, axis=1), realization.RADIUS, rtol=1e-12)
+    assert len(p.calls) == 5 and np.allclose(np.stack(p.calls), z + offs, rtol=0, atol=1e-15)
+    mean = np.mean([p.stress(z + o) for o in offs], axis=0)
+    assert got == pytest.approx(float(np.sum((mean - p.target) ** 2)), rel=1e-12)
+    # the same offsets at every point: two points are compared through the same perturbations
+    p.calls.clear()
+    realization.mean_loss(p, z + 0.01, 5, seed=3)
+    assert np.allclose(np.stack(p.calls) - (z + 0.01), offs, rtol=0, atol=1e-15)
+    with pytest.raises(ValueError, match="^--search-realizations = 1 is out of range"):
+        realization.mean_loss(p, z, 1)
+
+
+def test_mean_over_realizations_steadies_the_loss_that_one_run_scatters():
+    """At 20 points 0.1 % apart one run's loss scatters with the crack sequence; the loss of
+    the mean curve over 8 runs scatters less than 0.6 x as much (~1 / sqrt(8) of the
+    sequence's part), so nearby points can be ranked by the smooth part."""
+    p = Crackling()
+    rng = np.random.default_rng(1)
+    d = np.array([0.5, -0.5, 0.5, 0.5]) * 0.02
+    zs = [d + 0.001 * rng.standard_normal(4) for _ in range(20)]
+    one = [float(np.sum(p.residuals_of(p.stress(z)) ** 2)) for z in zs]
+    mean = [realization.mean_loss(p, z, 8) for z in zs]
+    assert np.std(mean) < 0.6 * np.std(one)
