@@ -18,6 +18,12 @@ sequence that a 0.1 % change replaces: one run's stations there cannot rank two 
 mean over such realizations can (docs/calibration.md, "The ~800-particle twin: one
 realization past the drop").
 
+--bins N[,M...] (with --realization): each run also scored by the loss of its curve's means
+over N equal strain bins (the record curve integrated per bin, the noisy target's rows the
+same way; squared MPa) against the first point's: is a binned curve steadier than the stations
+under the crack sequence? Printed per point: the loss at the point and over the samples, and
+min(samples) / max(first point's samples), > 1 where one run separates the point from the first.
+
 --interval-check E: the report's Laplace intervals at the point (forward-mode Jacobian) and the
 check of calibration/interval_check.py: the loss's rise at both ends of each interval against
 its quadratic model's, whether the interval covers the truth, and the flag the check sets.
@@ -46,18 +52,36 @@ def _twins():
     return mod
 
 
+def bin_means(strain: np.ndarray, stress: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Mean (stress units) of the piecewise-linear curve over each bin [edges[i], edges[i+1]]."""
+    grid = np.linspace(edges[0], edges[-1], 4001)
+    v = np.interp(grid, strain, stress)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(grid))])
+    return np.diff(np.interp(edges, grid, cum)) / np.diff(edges)
+
+
 def realization(prob, truth, point, errors_pct: list[float], samples: int, radius: float,
-                seed: int = 5, workers: int = 2) -> dict:
+                seed: int = 5, workers: int = 2, bins: tuple[int, ...] = (),
+                target_curve: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
     """Loss, station RMS misfit (MPa) and station std (MPa) over `samples` latent offsets of
-    norm `radius` around the point of `errors_pct`."""
+    norm `radius` around the point of `errors_pct`; with `bins`, each run's binned loss
+    (squared MPa) against `target_curve` (strain, stress MPa, the origin first)."""
     rng = np.random.default_rng(seed)
     dirs = rng.standard_normal((samples, len(truth)))
     dirs *= radius / np.linalg.norm(dirs, axis=1, keepdims=True)
     z0 = point(prob, truth, errors_pct)
     with ThreadPoolExecutor(workers) as ex:
-        ys = np.array(list(ex.map(prob.stress, [z0] + [z0 + d for d in dirs])))
+        runs = list(ex.map(prob.curve, [z0] + [z0 + d for d in dirs]))
+    ys = np.array([r[0] for r in runs])
     meas = np.asarray(prob.target.stress)
     loss = [float(np.sum(prob.residuals_of(y) ** 2)) for y in ys]
+    binned = {}
+    for n in bins:
+        te, ts = target_curve
+        edges = np.linspace(0.0, min(te[-1], min(r[1][-1] for r in runs)), n + 1)
+        tb = bin_means(te, ts, edges)
+        binned[str(n)] = [float(np.sum((bin_means(e, s / 1e6, edges) - tb) ** 2))
+                          for _, e, s in runs]
     rms = np.sqrt(np.mean((ys - meas) ** 2, axis=1)) / 1e6
     rms_mean = float(np.sqrt(np.mean((ys[1:].mean(axis=0) - meas) ** 2)) / 1e6)
     sd = np.std(ys[1:], axis=0, ddof=1) / 1e6
@@ -68,7 +92,7 @@ def realization(prob, truth, point, errors_pct: list[float], samples: int, radiu
             "station_std_MPa": sd.tolist(),
             "std_pre_peak_MPa": float(np.sqrt(np.mean(sd[~post] ** 2))),
             "std_post_peak_MPa": float(np.sqrt(np.mean(sd[post] ** 2))),
-            "std_max_MPa": float(sd.max())}
+            "std_max_MPa": float(sd.max()), "binned_loss": binned}
 
 
 def interval_check(prob, truth, point, errors_pct: list[float]) -> dict:
@@ -102,6 +126,25 @@ def _print_realization(scene: str, rows: list[dict]) -> None:
               f"{r['std_max_MPa']:>9.3f}")
 
 
+def _print_bins(rows: list[dict]) -> None:
+    ref = rows[0]
+    keys = [("stations", "loss_samples", "loss")] + [
+        (f"{n} bins", n, None) for n in ref["binned_loss"]]
+    print(f"one run per point: loss at the point; min over its samples / max over those of "
+          f"{ref['errors_pct']} (> 1: separated by one run)")
+    print(f"{'point (errors %)':<34}" + "".join(f"{k:>24}" for k, _, _ in keys))
+    for r in rows:
+        cells = []
+        for _, key, point_key in keys:
+            if point_key:
+                at, sm, rs = r[point_key], r[key], ref[key]
+            else:
+                at, sm, rs = r["binned_loss"][key][0], r["binned_loss"][key][1:], \
+                    ref["binned_loss"][key][1:]
+            cells.append(f"{at:.3g}; {min(sm) / max(rs):.2f}")
+        print(f"{str(r['errors_pct']):<34}" + "".join(f"{c:>24}" for c in cells))
+
+
 def _print_check(scene: str, rows: list[dict]) -> None:
     print(f"scene {scene}: Laplace intervals at the point and the loss at their ends "
           "(delta chi^2 in the report's scale: actual / quadratic model)")
@@ -128,6 +171,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--interval-check", action="append", default=[], metavar="E1,E2,E3,E4")
     ap.add_argument("--samples", type=int, default=8)
     ap.add_argument("--radius", type=float, default=0.002)
+    ap.add_argument("--bins", default="", metavar="N,M",
+                    help="with --realization: also score each run by its curve's means over N "
+                         "strain bins")
     ap.add_argument("--quick", action="store_true", help="tiny scene, the truth, 4 samples")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
@@ -145,19 +191,39 @@ def main(argv: list[str] | None = None) -> int:
     jax.config.update("jax_enable_x64", True)
     tw = _twins()
     prob, truth = tw._problem(scene, Path(args.work), args.noise_mpa)
+    bins, target_curve = _bins(args, ap), None
+    if bins:
+        from rocksph_jax.io import read_experimental_curve
+
+        te, ts = read_experimental_curve(tw._target(scene, Path(args.work), args.noise_mpa))
+        target_curve = (np.concatenate([[0.0], te]), np.concatenate([[0.0], ts]))
     out = {"scene": scene,
            "realization": [realization(prob, truth, tw._point, tw._errors(t, "--realization"),
-                                       args.samples, args.radius) for t in args.realization],
+                                       args.samples, args.radius, bins=bins,
+                                       target_curve=target_curve)
+                           for t in args.realization],
            "interval_check": [interval_check(prob, truth, tw._point,
                                              tw._errors(t, "--interval-check"))
                               for t in args.interval_check]}
     if out["realization"]:
         _print_realization(scene, out["realization"])
+        if bins:
+            _print_bins(out["realization"])
     if out["interval_check"]:
         _print_check(scene, out["interval_check"])
     if args.json:
         print(json.dumps(out, indent=1))
     return 0
+
+
+def _bins(args, ap) -> tuple[int, ...]:
+    try:
+        bins = tuple(int(b) for b in args.bins.split(",") if b.strip())
+    except ValueError:
+        ap.error(f"--bins {args.bins!r}: allowed a comma list of integers >= 2")
+    if any(b < 2 for b in bins) or (bins and not args.realization):
+        ap.error(f"--bins {args.bins!r}: allowed integers >= 2, with --realization")
+    return bins
 
 
 if __name__ == "__main__":

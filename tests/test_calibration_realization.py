@@ -113,3 +113,17 @@ def test_mean_over_realizations_steadies_the_loss_that_one_run_scatters():
     one = [float(np.sum(p.residuals_of(p.stress(z)) ** 2)) for z in zs]
     mean = [realization.mean_loss(p, z, 8) for z in zs]
     assert np.std(mean) < 0.6 * np.std(one)
+
+
+def test_twin_points_bin_means_integrate_the_curve_per_bin():
+    """benchmarks/twin_points.py `--bins`: the mean of a piecewise-linear curve over each bin
+    (a line: its value at the bin's middle; a step: the weighted mean of its two levels)."""
+    from tests._benchmarks import load
+
+    tp = load("twin_points")
+    edges = np.array([0.0, 0.25, 0.5, 1.0])
+    line = tp.bin_means(np.array([0.0, 1.0]), np.array([0.0, 2.0]), edges)
+    assert np.allclose(line, 2.0 * 0.5 * (edges[1:] + edges[:-1]), rtol=0, atol=1e-12)
+    e, s = np.array([0.0, 0.6, 0.6 + 1e-12, 1.0]), np.array([3.0, 3.0, 1.0, 1.0])
+    step = tp.bin_means(e, s, np.array([0.0, 0.5, 1.0]))
+    assert np.allclose(step, [3.0, 0.2 * 3.0 + 0.8 * 1.0], rtol=0, atol=2e-3)
