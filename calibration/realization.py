@@ -25,7 +25,9 @@ not changed). Recorded in fit.json `report.misfit.realization`.
 of the mean station curve over K runs at the same seeded offsets of norm RADIUS around z
 (common offsets for every point, so that two points are compared through the same K
 perturbations). Measured on the ~800-particle twin (docs/calibration.md) the mean ranks points
-that one run cannot: the truth's mean curve is 30 % closer to the target than the fits'.
+that one run cannot (the truth's mean-curve loss is 1.7-2.2 x below the one-run fits'), but as
+the search's objective (K = 4, 20 generations) it did not bring cohesion and the softening
+threshold within 5 % from the two starts tried: off by default.
 """
 
 from __future__ import annotations
