@@ -66,9 +66,9 @@ def realization(prob, truth, point, errors_pct: list[float], samples: int, radiu
     """Loss, station RMS misfit (MPa) and station std (MPa) over `samples` latent offsets of
     norm `radius` around the point of `errors_pct`; with `bins`, each run's binned loss
     (squared MPa) against `target_curve` (strain, stress MPa, the origin first)."""
-    rng = np.random.default_rng(seed)
-    dirs = rng.standard_normal((samples, len(truth)))
-    dirs *= radius / np.linalg.norm(dirs, axis=1, keepdims=True)
+    from calibration.realization import offsets
+
+    dirs = offsets(len(truth), samples, radius, seed)
     z0 = point(prob, truth, errors_pct)
     with ThreadPoolExecutor(workers) as ex:
         runs = list(ex.map(prob.curve, [z0] + [z0 + d for d in dirs]))
@@ -189,9 +189,9 @@ def main(argv: list[str] | None = None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    bins, target_curve = _bins(args, ap), None  # bad --bins refused before any run
     tw = _twins()
     prob, truth = tw._problem(scene, Path(args.work), args.noise_mpa)
-    bins, target_curve = _bins(args, ap), None
     if bins:
         from rocksph_jax.io import read_experimental_curve
 

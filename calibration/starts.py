@@ -64,14 +64,14 @@ def _search(args, problem, z0, out: Path, k: int) -> tuple[np.ndarray, dict]:
 
     n_workers = workers(args)
     k_real = args.search_realizations
+    what = _objective(k_real)
     res = search.cma_search(_search_loss(problem, k_real, args.seed), z0,
                             sigma=args.spread, generations=args.search, population=pop,
                             seed=args.seed + k, state_file=out / _suffix("search_state.pkl", k),
                             resume=args.resume, callback=progress, workers=n_workers,
-                            objective=_objective(k_real))
+                            objective=what)
     dtype = str(np.dtype(problem.dtype))
     runs = res.evaluations * max(k_real, 1) * len(problem.problems)
-    what = _objective(k_real)
     print(f"search {k}: {res.message} after {res.generations} generations of {pop}, "
           f"{runs} {dtype} runs ({n_workers} at once): {what} "
           f"{res.history['best_loss'][0]:.4e} -> {res.loss:.4e}; fitting from its best point")

@@ -69,15 +69,15 @@ class Crackling:
 
     def __init__(self, gain: float = 150.0):
         self.G = gain * np.random.default_rng(0).standard_normal((32, 4)) / np.sqrt(32)
-        self.target = self.stress(np.zeros(4))
         self.calls = []
+        self.target = self.stress(np.zeros(4))
+        self.calls.clear()
 
     problems = property(lambda self: (self,))
 
     def stress(self, z):
         z = np.asarray(z, np.float64)
-        if hasattr(self, "calls"):
-            self.calls.append(z)
+        self.calls.append(z)
         key = [int(k) % 2**32 for k in np.round(z * 1e9).astype(np.int64)]
         return self.G @ z + np.random.default_rng(key).standard_normal(32)
 

@@ -93,4 +93,3 @@ def test_workers_run_samples_at_once_with_the_same_result():
 def test_bad_settings_name_the_field(kw, field):
     with pytest.raises(ValueError, match=f"^{field} = .* out of range: allowed"):
         search.cma_search(rugged, np.zeros(2), **kw)
-
