@@ -204,7 +204,7 @@ def test_build_default_case_numbers():
     m, p = setup.model, setup.params
     assert (m.width_m, m.height_m, m.dx_m, m.h_over_dx) == (0.05, 0.1, 1e-3, 1.3)
     assert m.sharpness is None and m.tension == "paper" and m.record_every == 20
-    assert m.neighbour_capacity == auto_neighbour_capacity(m) == 32  # 24 lattice neighbours
+    assert m.neighbour_capacity == auto_neighbour_capacity(m) == 24  # 20 lattice neighbours
     assert m.neighbour_capacity % 4 == 0
     assert p.cohesion_pa.dtype == jnp.float32
     assert float(p.cohesion_pa) == 15e6 and float(p.dt_s) == pytest.approx(dt, rel=1e-6)

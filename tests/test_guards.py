@@ -131,18 +131,18 @@ def test_hopeless_overflow_reports_the_capacity_needed(tiny, monkeypatch):
 
 
 def test_overflow_inside_a_chunk_is_recovered(tiny):
-    """Capacity = the lattice count (24); the specimen is then squeezed vertically to 0.85 of
-    its height (stress free), so the first in-scan rebuild finds 30 neighbours: the chunk is
-    rerun from its start with a larger table and the run completes."""
+    """Capacity = the lattice count within the list radius 2.7 dx (20); the specimen is then
+    squeezed vertically to 0.85 of its height (stress free), so the first in-scan rebuild finds
+    26 neighbours: the chunk is rerun from its start with a larger table and the run completes."""
     setup, _ = tiny
-    model = setup.model.replace(neighbour_capacity=24)
+    model = setup.model.replace(neighbour_capacity=20)
     state = initial_state(model, setup.params, setup.particles.X0, setup.particles.edge_weight)
-    assert not bool(state.nbrs.overflow) and int(state.nbrs.max_count) == 24
+    assert not bool(state.nbrs.overflow) and int(state.nbrs.max_count) == 20
     y = state.X0[:, 1] - 0.5 * model.height_m
     state = state.replace(u=state.u.at[:, 1].set(-0.15 * y))
     out = chunks.run_chunked(model, setup.params, state, 100, chunk_steps=100, progress=False)
     assert out.retries >= 1 and not bool(out.state.nbrs.overflow)
-    assert out.model.neighbour_capacity >= int(out.state.nbrs.max_count) >= 30
+    assert out.model.neighbour_capacity >= int(out.state.nbrs.max_count) >= 26
     assert np.all(np.asarray(out.records.finite)) and int(out.state.step) == 100
 
 

@@ -73,3 +73,40 @@ def test_needs_rebuild_at_half_skin():
     u = jnp.zeros((4, 2)).at[2, 0].set(0.24e-3)
     assert not bool(neighbours.needs_rebuild(nl, u, 0.5e-3))
     assert bool(neighbours.needs_rebuild(nl, u.at[2, 0].set(0.26e-3), 0.5e-3))
+
+
+def test_the_skin_is_a_speed_setting_only():
+    """A thinner skin and the smaller table it allows (`numerics.skin_over_dx` 0.1, K 24, the
+    defaults) give the run of the earlier skin (0.3, K 32) to round-off: the list radius only
+    decides how often the table is rebuilt, never which pairs within 2h are summed. Default
+    physics on a flawed 20 x 40 mm specimen at dx 2 mm, float64, a fast platen so that both
+    skins rebuild."""
+    import jax
+
+    from rocksph_jax.sph import integrate
+    from tests import _sph
+
+    s = _sph.setup(None, "specimen.width_mm=20", "specimen.height_mm=40", "specimen.dx_mm=2",
+                   "flaws.0.length_mm=6", "flaws.0.centre_mm=[10.0,20.0]",
+                   "loading.platen_speed_m_s=2.0", 'numerics.dtype="float64"')
+    assert (s.model.skin_over_dx, s.model.neighbour_capacity) == (0.1, 24)
+    sim = jax.jit(integrate.simulate, static_argnums=(0, 3))
+    runs = {}
+    for skin, k in ((0.1, 24), (0.3, 32)):
+        model = s.model.replace(skin_over_dx=skin, neighbour_capacity=k)
+        st = integrate.initial_state(model, s.params, s.particles.X0, s.particles.edge_weight)
+        runs[skin] = sim(model, s.params, st, 800)
+    (thin, rec), (thick, ref) = runs[0.1], runs[0.3]
+    assert not bool(thin.nbrs.overflow) and not bool(thick.nbrs.overflow)
+    assert int(thin.nbrs.n_builds) > int(thick.nbrs.n_builds) >= 2
+    force = float(np.max(np.abs(np.asarray(ref.top_force_n_m))))  # N/m, the loading's scale
+    stress, speed = force / s.model.width_m, float(s.params.platen_speed_m_s)
+    assert stress > 1e6  # loaded: the scales are physical
+    disp = float(np.max(np.abs(np.asarray(ref.top_disp_m))))
+    for name, got, want, scale in [
+        ("sigma", thin.sigma, thick.sigma, stress), ("u", thin.u, thick.u, disp),
+        ("v", thin.v, thick.v, speed), ("damage_cbrt", thin.damage_cbrt, thick.damage_cbrt, 1.0),
+        ("top_force", rec.top_force_n_m, ref.top_force_n_m, force),
+    ]:
+        err = float(np.max(np.abs(np.asarray(got) - np.asarray(want))))
+        assert err <= 1e-10 * scale, (name, err / scale)

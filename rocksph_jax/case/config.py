@@ -302,12 +302,12 @@ def specimen_from_case(case: Mapping[str, Any]) -> Specimen:
 # crushing crowd particles a little; more than that is caught by the overflow flag and the
 # chunk loop's retry with a grown capacity (run.chunks.grow_capacity), never dropped. The pair
 # passes cost in proportion to K, so the headroom is a speed setting (docs/performance.md).
-NEIGHBOUR_HEADROOM = 1.25
+NEIGHBOUR_HEADROOM = 1.2
 
 
 def auto_neighbour_capacity(model: Model) -> int:
-    """1.25 x the square lattice's neighbour count within the list radius (2h + skin), rounded
-    up to a multiple of 4 (32 at the default h = 1.3 dx, skin 0.3 dx: 24 lattice neighbours)."""
+    """1.2 x the square lattice's neighbour count within the list radius (2h + skin), rounded
+    up to a multiple of 4 (24 at the default h = 1.3 dx, skin 0.1 dx: 20 lattice neighbours)."""
     r = model.cutoff_m / model.dx_m
     n = math.floor(r)
     count = sum(1 for i in range(-n, n + 1) for j in range(-n, n + 1) if 0 < i * i + j * j <= r * r)

@@ -253,8 +253,13 @@ DEFAULTS: dict[str, dict[str, Key]] = {
         "record_every": Key(20, "steps", "Curve sample spacing: ~1,300 points per default run.",
                             lo=1, model="record_every"),
         "neighbour_capacity": Key(
-            0, "", "0 = automatic: 1.25 x the lattice count within 2h + skin, multiple of 4.",
+            0, "", "0 = automatic: 1.2 x the lattice count within 2h + skin, multiple of 4.",
             lo=4, also=(0,),
+        ),
+        "skin_over_dx": Key(
+            0.1, "dx", "Neighbour-list skin: list radius 2h + skin, rebuilt when a particle has "
+            "moved skin / 2 (a speed setting: no pair within 2h is ever missed).",
+            lo=0.0, lo_open=True, hi=2.0, model="skin_over_dx",
         ),
         "av_alpha": Key(1.0, "1", "Monaghan artificial viscosity alpha (~1).", lo=0.0,
                         param="av_alpha"),

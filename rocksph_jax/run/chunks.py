@@ -66,6 +66,11 @@ __all__ = [
 SPEED_LIMIT_OVER_CL = 1.0  # max particle speed, in units of the P-wave speed c_l
 DOMAIN_MARGIN = 1.0  # how far outside the specimen box a particle may go, x max(width, height)
 MAX_CAPACITY_FACTOR = 8.0  # neighbour / cell capacity limit, x the lattice count
+# Free slots a grown neighbour table gets over the largest count found: crowding past the
+# lattice count is a few crushed particles (4 of 19,906 at dx 0.5 mm, max 25 of K 24), and the
+# pair passes cost in proportion to K, so the table grows by a few slots (each growth reruns a
+# chunk and compiles once more), not by a fraction of itself.
+GROWTH_SLOTS = 3
 MAX_RETRIES_PER_CHUNK = 8
 
 
@@ -103,9 +108,10 @@ _vrebuild = jax.jit(jax.vmap(rebuild_neighbours, in_axes=(None, 0, 0)), static_a
 
 
 def grow_capacity(model: Model, state: State) -> Model:
-    """Capacities large enough for what the last builds reported (with 25 % headroom), and a
-    cell grid that covers every particle (particles beyond the grid are clamped into its
-    border cells, where they crowd)."""
+    """Capacities large enough for what the last builds reported (the neighbour table with
+    `GROWTH_SLOTS` free slots over the largest count, rounded up to a multiple of 4; the cells
+    with 4), and a cell grid that covers every particle (particles beyond the grid are clamped
+    into its border cells, where they crowd)."""
     nb = state.nbrs
     return _grown(model, int(nb.max_count), int(nb.max_cell_count),
                   _outside_distance(model, state),
@@ -123,7 +129,7 @@ def _ghost_overflow(model: Model, overflow, max_count, max_cell_count) -> bool:
 
 def _grown(model: Model, max_count: int, max_cell_count: int, outside_m: float,
            ghost_overflow: bool) -> Model:
-    k = max(model.neighbour_capacity, int(math.ceil(max_count * 1.25 / 4)) * 4)
+    k = max(model.neighbour_capacity, 4 * math.ceil((max_count + GROWTH_SLOTS) / 4))
     c = max(model.cell_capacity, max_cell_count + 4)
     margin = model.grid_margin_m
     if np.isfinite(outside_m) and outside_m > max(margin, 2 * model.cutoff_m):

@@ -77,7 +77,7 @@ class Model:
     dtype: Literal["float32", "float64"] = "float32"
     neighbour_capacity: int = 32
     cell_capacity: int = 12
-    skin_over_dx: float = 0.3
+    skin_over_dx: float = 0.1  # the case default (numerics.skin_over_dx)
     record_every: int = 20  # the case default (numerics.record_every)
     friction_slip_velocity_m_s: float = 1e-3
     grid_margin_m: float = 0.0
