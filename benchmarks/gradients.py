@@ -24,6 +24,9 @@ the jacfwd / forward ratio of the default case (50 x 100 mm, 45 deg flaw, hard s
 1 mm: 4,972 particles) as in docs/performance.md: 100 steps from a state loaded by 200 steps,
 `jax.jacfwd` of the record curve w.r.t. the same 4 parameters, best of 3 calls each (compile
 excluded); rows dx_mm, n_particles, n_steps, forward_ms_per_step, jacfwd_ms_per_step, ratio.
+`--set KEY=VALUE` (repeatable) adds a case override to that case (for instance
+`--set numerics.skin_over_dx=0.3 --set numerics.neighbour_capacity=32`, the table before the
+thinner skin).
 """
 
 from __future__ import annotations
@@ -104,7 +107,8 @@ def measure(dx_mm: float, n_steps: int, dtype: str = "float32") -> dict[str, flo
     return {k: row[k] for k in KEYS}
 
 
-def default_ratio(dx_mm: float = 1.0, n_steps: int = 100, repeats: int = 3) -> dict:
+def default_ratio(dx_mm: float = 1.0, n_steps: int = 100, repeats: int = 3,
+                  sets: tuple[str, ...] = ()) -> dict:
     """jacfwd / forward wall time of the default case's record curve (see the docstring)."""
     import jax
     import jax.numpy as jnp
@@ -113,7 +117,7 @@ def default_ratio(dx_mm: float = 1.0, n_steps: int = 100, repeats: int = 3) -> d
     from rocksph_jax.sph import integrate
 
     s = config.build(config.load_case(None, [f"specimen.dx_mm={dx_mm}",
-                                             "numerics.record_every=20"]))
+                                             "numerics.record_every=20", *sets]))
     model, params = s.model, s.params
     st = integrate.initial_state(model, params, s.particles.X0, s.particles.edge_weight)
     load = jax.jit(integrate.simulate, static_argnums=(0, 3))
@@ -124,7 +128,8 @@ def default_ratio(dx_mm: float = 1.0, n_steps: int = 100, repeats: int = 3) -> d
         p = params.replace(**{f: th[i] for i, f in enumerate(FIELDS)})
         return integrate.simulate(model, p, state, n_steps)[1].top_force_n_m / model.width_m
 
-    row: dict = {"dx_mm": dx_mm, "n_particles": int(s.particles.n), "n_steps": n_steps}
+    row: dict = {"dx_mm": dx_mm, "n_particles": int(s.particles.n), "n_steps": n_steps,
+                 "neighbour_capacity": model.neighbour_capacity}
     for name, fn in (("forward", jax.jit(curve)), ("jacfwd", jax.jit(jax.jacfwd(curve)))):
         jax.block_until_ready(fn(theta, st))  # compile
         times = []
@@ -147,11 +152,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--default", action="store_true",
                    help="the jacfwd / forward ratio of the default case (dx 1 mm: 4,972 particles)")
     p.add_argument("--dx-mm", type=float, default=1.0, help="spacing of the --default case")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="case override of the --default case (repeatable)")
     args = p.parse_args(argv)
+    if args.set and not args.default:
+        p.error("--set: allowed with --default only")
     if args.default:
         import jax
 
-        row = default_ratio(args.dx_mm)
+        row = default_ratio(args.dx_mm, sets=tuple(args.set))
         if args.json:
             print(json.dumps([row]))
         else:

@@ -13,6 +13,14 @@ dx 2 / 1 / 0.5 mm.
 
     python benchmarks/throughput.py --dx-mm 1,0.5,0.25,0.125 --steps 200   # chosen sizes
 
+    python benchmarks/throughput.py --quick --repeats 3 \
+        --versus "numerics.skin_over_dx=0.3 numerics.neighbour_capacity=32"   # A/B, one run
+
+`--set KEY=VALUE` (repeatable) applies a case override to every row; `--versus "K=V ..."` runs
+every row a second time with those overrides as well (row label `versus`), alternating with
+the plain row, so that a before / after table comes from one run on one machine; `--repeats N`
+times each row N times and keeps the best.
+
 (dx 1 / 0.5 / 0.25 / 0.125 mm: ~5k / 20k / 80k / 320k particles; the accelerator check). `--pieces`
 runs the 45 deg case with the pieces added one at a time: "elastic45" (all failure physics,
 friction, artificial stress and XSPH off), then +DP, +GK, +friction, +AS, +XSPH (= the full
@@ -49,7 +57,8 @@ PIECES = {
 }
 
 
-def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int) -> dict:
+def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int,
+            extra: tuple[str, ...] = (), repeats: int = 1, label: str = "") -> dict:
     from rocksph_jax import build, initial_state, load_case, simulate
 
     sets = [
@@ -57,6 +66,7 @@ def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int) -> dict:
         f'numerics.dtype="{dtype}"',
         "numerics.record_every=20",
         *{**MODELS, **PIECES}[model_name],
+        *extra,
     ]
     s = build(load_case(None, sets))
     st = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight, seed=s.seed)
@@ -65,18 +75,22 @@ def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int) -> dict:
     t0 = time.perf_counter()
     st, _ = jax.block_until_ready(sim(s.model, s.params, st, n_steps))
     compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(sim(s.model, s.params, st, n_steps))
-    wall = time.perf_counter() - t0
+    wall = float("inf")
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(sim(s.model, s.params, st, n_steps))
+        wall = min(wall, time.perf_counter() - t0)
     n = s.particles.n
     return {
         "model": model_name,
+        "variant": label,
+        "sets": list(extra),
         "n_particles": n,
         "dtype": dtype,
         "n_steps": n_steps,
         "wall_s": round(wall, 4),
         "particle_steps_per_s": n * n_steps / wall,
-        "compile_s": round(compile_s - wall, 2),
+        "compile_s": round(compile_s - wall, 2),  # the first call less one timed call
         "neighbour_capacity": s.model.neighbour_capacity,
         "overflow": bool(out[0].nbrs.overflow),
         "device": str(jax.devices()[0].device_kind),
@@ -102,7 +116,19 @@ def main(argv=None) -> int:
         help="cost of each physics piece: the 45 deg case, elastic then +DP +GK +friction "
         "+AS +XSPH (cumulative), at dx 1 mm (N ~5,000)",
     )
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="case override for every row (repeatable)")
+    ap.add_argument("--versus", default=None, metavar='"KEY=VALUE ..."',
+                    help="run every row also with these overrides (after --set), alternating")
+    ap.add_argument("--repeats", type=int, default=1, help="timed calls per row, best kept")
     args = ap.parse_args(argv)
+    if args.repeats < 1:
+        ap.error(f"--repeats {args.repeats}: allowed >= 1")
+    variants = [("", tuple(args.set))]
+    if args.versus is not None:
+        if not args.versus.split():
+            ap.error("--versus: give at least one KEY=VALUE")
+        variants.append(("versus", (*args.set, *args.versus.split())))
     dtypes = args.dtype or ["float32"]
     if "float64" in dtypes:
         jax.config.update("jax_enable_x64", True)
@@ -113,35 +139,42 @@ def main(argv=None) -> int:
     models = args.models.split(",")
     if args.pieces:
         models, sizes = list(PIECES), [(1.0, 200 if args.quick else 1000)]
-    rows = [measure(m, dx, dt, n) for m in models for dt in dtypes for dx, n in sizes]
+    rows = [measure(m, dx, dt, n, extra, args.repeats, label) for m in models for dt in dtypes
+            for dx, n in sizes for label, extra in variants]
     if args.pieces:  # step cost of each cumulative model relative to the elastic one
+        base = {label: next(r for r in rows if r["variant"] == label) for label, _ in variants}
         for r in rows:
-            r["cost_vs_elastic"] = rows[0]["particle_steps_per_s"] / r["particle_steps_per_s"]
+            r["cost_vs_elastic"] = (base[r["variant"]]["particle_steps_per_s"]
+                                    / r["particle_steps_per_s"])
     if args.json:
         print(json.dumps(rows))
         return 0
     print(f"device: {rows[0]['device']}, jax {jax.__version__}")
+    for label, extra in variants:
+        print(f"{label or 'rows'}: {' '.join(extra) or 'the defaults'}")
     print(
-        f"{'model':8} {'dtype':8} {'N':>7} {'steps':>6} {'wall s':>8} {'p-steps/s':>11} "
-        f"{'compile s':>9} {'K':>3}" + (" cost/elastic" if args.pieces else "")
+        f"{'model':8} {'variant':7} {'dtype':8} {'N':>7} {'steps':>6} {'wall s':>8} "
+        f"{'p-steps/s':>11} {'compile s':>9} {'K':>3}" + (" cost/elastic" if args.pieces else "")
     )
     for r in rows:
         print(
-            f"{r['model']:8} {r['dtype']:8} {r['n_particles']:7d} {r['n_steps']:6d} "
-            f"{r['wall_s']:8.3f} {r['particle_steps_per_s']:11.3e} {r['compile_s']:9.2f} "
-            f"{r['neighbour_capacity']:3d}"
+            f"{r['model']:8} {r['variant']:7} {r['dtype']:8} {r['n_particles']:7d} "
+            f"{r['n_steps']:6d} {r['wall_s']:8.3f} {r['particle_steps_per_s']:11.3e} "
+            f"{r['compile_s']:9.2f} {r['neighbour_capacity']:3d}"
             + (f" {r['cost_vs_elastic']:12.2f}" if args.pieces else "")
         )
-    by = {(r["model"], r["n_particles"], r["dtype"]): r for r in rows}
-    for (m, n, dt), r in by.items():
-        if m == "mixed" and ("elastic", n, dt) not in by:
-            continue
-        if m == "mixed":
-            e = by[("elastic", n, dt)]
+    by = {(r["model"], r["n_particles"], r["dtype"], r["variant"]): r for r in rows}
+    for (m, n, dt, label), r in by.items():
+        e = by.get(("elastic", n, dt, label))
+        if m == "mixed" and e is not None:
             print(
-                f"mixed / elastic cost at N~{n} {dt}: "
+                f"mixed / elastic cost at N~{n} {dt}{' ' + label if label else ''}: "
                 f"{e['particle_steps_per_s'] / r['particle_steps_per_s']:.2f}x"
             )
+        v = by.get((m, n, dt, "versus"))
+        if not label and v is not None:
+            print(f"{m} N~{n} {dt}: rows / versus "
+                  f"{r['particle_steps_per_s'] / v['particle_steps_per_s']:.2f}x")
     return 0
 
 
