@@ -27,6 +27,10 @@ Scenes:
     python benchmarks/calibration.py --scenes joint --fit tensile_strength_MPa,weibull_m
         --calibrate-args "--search 15 --window auto"          (one command line)
 
+--set KEY=VALUE (repeatable): a case override appended to every scene's own (targets and fits
+alike), for instance `--set model.damage_length_mm=1.84`; such runs keep their targets and fits
+in a subfolder of --work named after the overrides.
+
 --quick: the tiny scene, 3 starts. Wall times depend on the machine's load: quote them with it.
 Other settings of calibrate through --calibrate-args, e.g. the global first stage:
 `--calibrate-args "--search 20 --search-population 16"` (docs/calibration.md).
@@ -67,6 +71,9 @@ ISSUE_SETS = (
 )
 
 
+# --set overrides appended to every scene's sets (benchmarks/calibration.py and twin_points.py)
+SCENE_EXTRA: tuple[str, ...] = ()
+
 # scene -> the overrides of each further curve of a joint fit (after the scene's own sets)
 JOINT_PARTS: dict[str, tuple[tuple[str, ...], ...]] = {
     "joint": (("loading.platen_speed_m_s=0.1",),),
@@ -77,8 +84,21 @@ def scene_sets(name: str) -> tuple[str, ...]:
     from calibration import make_synthetic
 
     if name == "joint":
-        return (*make_synthetic.TINY_SETS, "loading.platen_speed_m_s=1.0")
-    return make_synthetic.TINY_SETS if name == "tiny" else ISSUE_SETS
+        return (*make_synthetic.TINY_SETS, "loading.platen_speed_m_s=1.0", *SCENE_EXTRA)
+    return (*(make_synthetic.TINY_SETS if name == "tiny" else ISSUE_SETS), *SCENE_EXTRA)
+
+
+def use_overrides(work: Path, sets: list[str]) -> Path:
+    """Append `sets` to every scene's (module state, set once per command) and return the work
+    folder of such runs: a subfolder named after the overrides, so that their targets are
+    never mixed with those of the plain scenes."""
+    global SCENE_EXTRA
+    SCENE_EXTRA = tuple(sets)
+    if not sets:
+        return work
+    import hashlib
+
+    return work / ("set-" + hashlib.sha1("\n".join(sets).encode()).hexdigest()[:10])
 
 
 def random_factors(n_starts: int, seed: int = 17) -> np.ndarray:
@@ -260,6 +280,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="fit only these starts of the --starts drawn (the draws depend on "
                          "--starts)")
     ap.add_argument("--work", default="/tmp/rocksph_calibration_benchmark")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="case override appended to every scene (repeatable; own work folder)")
     ap.add_argument("--noise-mpa", type=float, default=0.1,
                     help="Gaussian stress noise of the target (MPa; 0: the noise-free twin, "
                          "whose intervals are ~0 wide)")
@@ -285,6 +307,9 @@ def main(argv: list[str] | None = None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)  # every scene is float64
+    args.work = str(use_overrides(Path(args.work), args.set))
+    if args.set:
+        print(f"scene overrides {' '.join(args.set)}: work folder {args.work}")
     if (args.jacobian_check or args.line_scan) and scenes[0] in JOINT_PARTS:
         ap.error(f"--scenes {scenes[0]}: --line-scan and --jacobian-check take a one-curve "
                  "scene (tiny or issue)")

@@ -24,6 +24,9 @@ same way; squared MPa) against the first point's: is a binned curve steadier tha
 under the crack sequence? Printed per point: the loss at the point and over the samples, and
 min(samples) / max(first point's samples), > 1 where one run separates the point from the first.
 
+--set KEY=VALUE (repeatable): a case override appended to the scene's, with its own work
+folder (as in benchmarks/calibration.py), e.g. `--set model.damage_length_mm=1.84`.
+
 --interval-check E: the report's Laplace intervals at the point (forward-mode Jacobian) and the
 check of calibration/interval_check.py: the loss's rise at both ends of each interval against
 its quadratic model's, whether the interval covers the truth, and the flag the check sets.
@@ -167,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenes", default="issue", help="one scene: tiny or issue")
     ap.add_argument("--work", default="/tmp/rocksph_calibration_benchmark")
     ap.add_argument("--noise-mpa", type=float, default=0.1)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="case override appended to the scene's (repeatable; own work folder)")
     ap.add_argument("--realization", action="append", default=[], metavar="E1,E2,E3,E4")
     ap.add_argument("--interval-check", action="append", default=[], metavar="E1,E2,E3,E4")
     ap.add_argument("--samples", type=int, default=8)
@@ -191,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     jax.config.update("jax_enable_x64", True)
     bins, target_curve = _bins(args, ap), None  # bad --bins refused before any run
     tw = _twins()
+    args.work = str(tw.use_overrides(Path(args.work), args.set))
     prob, truth = tw._problem(scene, Path(args.work), args.noise_mpa)
     if bins:
         from rocksph_jax.io import read_experimental_curve
