@@ -27,6 +27,9 @@ Scenes:
     python benchmarks/calibration.py --scenes joint --fit tensile_strength_MPa,weibull_m
         --calibrate-args "--search 15 --window auto"          (one command line)
 
+* issue-joint: the issue scene at 1 m/s and at 0.1 m/s (27,800 steps; one forward run ~20 s
+  in float64 on 2 cores) fitted together, the same way.
+
 --set KEY=VALUE (repeatable): a case override appended to every scene's own (targets and fits
 alike), for instance `--set model.damage_length_mm=1.84`; such runs keep their targets and fits
 in a subfolder of --work named after the overrides.
@@ -77,6 +80,7 @@ SCENE_EXTRA: tuple[str, ...] = ()
 # scene -> the overrides of each further curve of a joint fit (after the scene's own sets)
 JOINT_PARTS: dict[str, tuple[tuple[str, ...], ...]] = {
     "joint": (("loading.platen_speed_m_s=0.1",),),
+    "issue-joint": (("loading.platen_speed_m_s=0.1",),),
 }
 
 
@@ -85,6 +89,8 @@ def scene_sets(name: str) -> tuple[str, ...]:
 
     if name == "joint":
         return (*make_synthetic.TINY_SETS, "loading.platen_speed_m_s=1.0", *SCENE_EXTRA)
+    if name not in ("tiny", "issue", "issue-joint"):
+        raise SystemExit(f"--scenes {name!r}: allowed tiny, issue, joint, issue-joint")
     return (*(make_synthetic.TINY_SETS if name == "tiny" else ISSUE_SETS), *SCENE_EXTRA)
 
 
