@@ -27,7 +27,7 @@ Scenes:
     python benchmarks/calibration.py --scenes joint --fit tensile_strength_MPa,weibull_m
         --calibrate-args "--search 15 --window auto"          (one command line)
 
-* issue-joint: the issue scene at 1 m/s and at 0.1 m/s (27,800 steps; one forward run ~20 s
+* issue-joint: the issue scene at 1 m/s and at 0.1 m/s (25,760 steps; one forward run ~20 s
   in float64 on 2 cores) fitted together, the same way.
 
 --set KEY=VALUE (repeatable): a case override appended to every scene's own (targets and fits
