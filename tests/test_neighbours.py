@@ -1,10 +1,12 @@
 """Neighbour search equals brute force; overflow is sticky, reported and recovered."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rocksph_jax.sph import neighbours
+from rocksph_jax.sph import integrate, neighbours
+from tests import _sph
 
 
 def _as_sets(nl):
@@ -81,11 +83,6 @@ def test_the_skin_is_a_speed_setting_only():
     decides how often the table is rebuilt, never which pairs within 2h are summed. Default
     physics on a flawed 20 x 40 mm specimen at dx 2 mm, float64, a fast platen so that both
     skins rebuild."""
-    import jax
-
-    from rocksph_jax.sph import integrate
-    from tests import _sph
-
     s = _sph.setup(None, "specimen.width_mm=20", "specimen.height_mm=40", "specimen.dx_mm=2",
                    "flaws.0.length_mm=6", "flaws.0.centre_mm=[10.0,20.0]",
                    "loading.platen_speed_m_s=2.0", 'numerics.dtype="float64"')
