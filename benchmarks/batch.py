@@ -52,12 +52,13 @@ def measure(dx_mm: float, batch: int, n_steps: int, diagnose: bool, repeats: int
     from rocksph_jax import initial_state, simulate
     from rocksph_jax.run.batch import stack_params
     from rocksph_jax.sph import integrate as integ
+    from rocksph_jax.sph.compile_options import jit
 
     setups = _setups(dx_mm, batch)
     s = setups[0]
     st = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
-    one = jax.jit(simulate, static_argnums=(0, 3))
-    many = jax.jit(jax.vmap(simulate, in_axes=(None, 0, None, None)), static_argnums=(0, 3))
+    one = jit(simulate, static_argnums=(0, 3))
+    many = jit(jax.vmap(simulate, in_axes=(None, 0, None, None)), static_argnums=(0, 3))
     P = stack_params([x.params for x in setups])
 
     def loop():
@@ -71,7 +72,7 @@ def measure(dx_mm: float, batch: int, n_steps: int, diagnose: bool, repeats: int
         orig = integ._maybe_rebuild
         integ._maybe_rebuild = lambda model, state, u: state.nbrs  # timing only
         try:
-            nr = jax.jit(jax.vmap(integ.simulate, in_axes=(None, 0, None, None)),
+            nr = jit(jax.vmap(integ.simulate, in_axes=(None, 0, None, None)),
                          static_argnums=(0, 3))
             variants.append(("vmap_no_rebuild_select", _time(lambda: nr(s.model, P, st, n_steps),
                                                              repeats)))

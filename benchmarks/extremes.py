@@ -78,9 +78,10 @@ FINE_DX = {1.0: 0.5, 2.0: 1.0}  # base dx -> the fine corner
 
 @functools.cache
 def _jit_simulate():
+    from rocksph_jax.sph.compile_options import jit
     from rocksph_jax.sph.integrate import simulate
 
-    return jax.jit(simulate, static_argnums=(0, 3))
+    return jit(simulate, static_argnums=(0, 3))
 
 
 def _mean_stress(model, params, state, n_steps, chunk):

@@ -24,6 +24,8 @@ the jacfwd / forward ratio of the default case (50 x 100 mm, 45 deg flaw, hard s
 1 mm: 4,972 particles) as in docs/performance.md: 100 steps from a state loaded by 200 steps,
 `jax.jacfwd` of the record curve w.r.t. the same 4 parameters, best of 3 calls each (compile
 excluded); rows dx_mm, n_particles, n_steps, forward_ms_per_step, jacfwd_ms_per_step, ratio.
+Compiled with the solver's XLA options (`rocksph_jax.sph.compile_options`: sums may be reordered);
+`--strict-math` compiles in strict IEEE order instead (the table before those options).
 `--set KEY=VALUE` (repeatable) adds a case override to that case (for instance
 `--set numerics.skin_over_dx=0.3 --set numerics.neighbour_capacity=32`, the table before the
 thinner skin).
@@ -81,6 +83,7 @@ def measure(dx_mm: float, n_steps: int, dtype: str = "float32") -> dict[str, flo
     import jax.numpy as jnp
 
     from rocksph_jax.sph import integrate
+    from rocksph_jax.sph.compile_options import jit
 
     s = _setup(dx_mm, dtype)
     model, params = s.model, s.params
@@ -96,8 +99,8 @@ def measure(dx_mm: float, n_steps: int, dtype: str = "float32") -> dict[str, flo
         y = curve(th, state, checkpoint=True) / 1e7
         return jnp.sum(y * y)
 
-    fns = {"forward": jax.jit(curve), "jacfwd": jax.jit(jax.jacfwd(curve)),
-           "reverse": jax.jit(jax.value_and_grad(loss))}
+    fns = {"forward": jit(curve), "jacfwd": jit(jax.jacfwd(curve)),
+           "reverse": jit(jax.value_and_grad(loss))}
     row: dict[str, float] = {"n_particles": int(s.particles.n), "n_steps": int(n_steps)}
     for name, fn in fns.items():
         compiled = fn.lower(theta, st).compile()
@@ -114,13 +117,14 @@ def default_ratio(dx_mm: float = 1.0, n_steps: int = 100, repeats: int = 3,
     import jax.numpy as jnp
 
     from rocksph_jax.case import config
-    from rocksph_jax.sph import integrate
+    from rocksph_jax.sph import compile_options, integrate
+    from rocksph_jax.sph.compile_options import jit
 
     s = config.build(config.load_case(None, [f"specimen.dx_mm={dx_mm}",
                                              "numerics.record_every=20", *sets]))
     model, params = s.model, s.params
     st = integrate.initial_state(model, params, s.particles.X0, s.particles.edge_weight)
-    load = jax.jit(integrate.simulate, static_argnums=(0, 3))
+    load = jit(integrate.simulate, static_argnums=(0, 3))
     st, _ = jax.block_until_ready(load(model, params, st, 200))
     theta = jnp.stack([getattr(params, f) for f in FIELDS])
 
@@ -129,8 +133,9 @@ def default_ratio(dx_mm: float = 1.0, n_steps: int = 100, repeats: int = 3,
         return integrate.simulate(model, p, state, n_steps)[1].top_force_n_m / model.width_m
 
     row: dict = {"dx_mm": dx_mm, "n_particles": int(s.particles.n), "n_steps": n_steps,
-                 "neighbour_capacity": model.neighbour_capacity}
-    for name, fn in (("forward", jax.jit(curve)), ("jacfwd", jax.jit(jax.jacfwd(curve)))):
+                 "neighbour_capacity": model.neighbour_capacity,
+                 "xla_math": compile_options.describe()}
+    for name, fn in (("forward", jit(curve)), ("jacfwd", jit(jax.jacfwd(curve)))):
         jax.block_until_ready(fn(theta, st))  # compile
         times = []
         for _ in range(repeats):
@@ -154,7 +159,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dx-mm", type=float, default=1.0, help="spacing of the --default case")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="case override of the --default case (repeatable)")
+    p.add_argument("--strict-math", action="store_true",
+                   help="compile in strict IEEE order (ROCKSPH_REASSOCIATE=off: the solver's "
+                   "XLA options off), for a before / after pair")
     args = p.parse_args(argv)
+    if args.strict_math:
+        os.environ["ROCKSPH_REASSOCIATE"] = "off"
     if args.set and not args.default:
         p.error("--set: allowed with --default only")
     if args.default:

@@ -16,6 +16,9 @@ dx 2 / 1 / 0.5 mm.
     python benchmarks/throughput.py --quick --repeats 3 \
         --versus "numerics.skin_over_dx=0.3 numerics.neighbour_capacity=32"   # A/B, one run
 
+`--versus-strict` runs every row also compiled in strict IEEE order (row label `strict`; the
+solver's own functions reorder sums: `rocksph_jax.sph.compile_options`).
+
 `--set KEY=VALUE` (repeatable) applies a case override to every row; `--versus "K=V ..."` runs
 every row a second time with those overrides as well (row label `versus`), alternating with
 the plain row, so that a before / after table comes from one run on one machine; `--repeats N`
@@ -58,8 +61,10 @@ PIECES = {
 
 
 def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int,
-            extra: tuple[str, ...] = (), repeats: int = 1, label: str = "") -> dict:
+            extra: tuple[str, ...] = (), repeats: int = 1, label: str = "",
+            strict: bool = False) -> dict:
     from rocksph_jax import build, initial_state, load_case, simulate
+    from rocksph_jax.sph import compile_options
 
     sets = [
         f"specimen.dx_mm={dx_mm}",
@@ -71,7 +76,8 @@ def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int,
     s = build(load_case(None, sets))
     st = initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight, seed=s.seed)
     # advance into the loaded regime so the timing sees a stressed, cracking specimen
-    sim = jax.jit(simulate, static_argnums=(0, 3))
+    options = None if strict else compile_options.compiler_options()
+    sim = jax.jit(simulate, static_argnums=(0, 3), compiler_options=options)
     t0 = time.perf_counter()
     st, _ = jax.block_until_ready(sim(s.model, s.params, st, n_steps))
     compile_s = time.perf_counter() - t0
@@ -85,6 +91,7 @@ def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int,
         "model": model_name,
         "variant": label,
         "sets": list(extra),
+        "xla_math": "strict" if options is None else "reassociate",
         "n_particles": n,
         "dtype": dtype,
         "n_steps": n_steps,
@@ -120,15 +127,20 @@ def main(argv=None) -> int:
                     help="case override for every row (repeatable)")
     ap.add_argument("--versus", default=None, metavar='"KEY=VALUE ..."',
                     help="run every row also with these overrides (after --set), alternating")
+    ap.add_argument("--versus-strict", action="store_true",
+                    help="run every row also compiled in strict IEEE order (the solver's XLA "
+                    "options off: rocksph_jax.sph.compile_options), alternating; label `strict`")
     ap.add_argument("--repeats", type=int, default=1, help="timed calls per row, best kept")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error(f"--repeats {args.repeats}: allowed >= 1")
-    variants = [("", tuple(args.set))]
+    variants = [("", tuple(args.set), False)]
     if args.versus is not None:
         if not args.versus.split():
             ap.error("--versus: give at least one KEY=VALUE")
-        variants.append(("versus", (*args.set, *args.versus.split())))
+        variants.append(("versus", (*args.set, *args.versus.split()), False))
+    if args.versus_strict:
+        variants.append(("strict", tuple(args.set), True))
     dtypes = args.dtype or ["float32"]
     if "float64" in dtypes:
         jax.config.update("jax_enable_x64", True)
@@ -139,10 +151,10 @@ def main(argv=None) -> int:
     models = args.models.split(",")
     if args.pieces:
         models, sizes = list(PIECES), [(1.0, 200 if args.quick else 1000)]
-    rows = [measure(m, dx, dt, n, extra, args.repeats, label) for m in models for dt in dtypes
-            for dx, n in sizes for label, extra in variants]
+    rows = [measure(m, dx, dt, n, extra, args.repeats, label, strict) for m in models
+            for dt in dtypes for dx, n in sizes for label, extra, strict in variants]
     if args.pieces:  # step cost of each cumulative model relative to the elastic one
-        base = {label: next(r for r in rows if r["variant"] == label) for label, _ in variants}
+        base = {label: next(r for r in rows if r["variant"] == label) for label, *_ in variants}
         for r in rows:
             r["cost_vs_elastic"] = (base[r["variant"]]["particle_steps_per_s"]
                                     / r["particle_steps_per_s"])
@@ -150,8 +162,9 @@ def main(argv=None) -> int:
         print(json.dumps(rows))
         return 0
     print(f"device: {rows[0]['device']}, jax {jax.__version__}")
-    for label, extra in variants:
-        print(f"{label or 'rows'}: {' '.join(extra) or 'the defaults'}")
+    for label, extra, strict in variants:
+        math = "strict IEEE order" if strict else rows[0]["xla_math"]
+        print(f"{label or 'rows'}: {' '.join(extra) or 'the defaults'}; XLA arithmetic: {math}")
     print(
         f"{'model':8} {'variant':7} {'dtype':8} {'N':>7} {'steps':>6} {'wall s':>8} "
         f"{'p-steps/s':>11} {'compile s':>9} {'K':>3}" + (" cost/elastic" if args.pieces else "")
@@ -171,10 +184,11 @@ def main(argv=None) -> int:
                 f"mixed / elastic cost at N~{n} {dt}{' ' + label if label else ''}: "
                 f"{e['particle_steps_per_s'] / r['particle_steps_per_s']:.2f}x"
             )
-        v = by.get((m, n, dt, "versus"))
-        if not label and v is not None:
-            print(f"{m} N~{n} {dt}: rows / versus "
-                  f"{r['particle_steps_per_s'] / v['particle_steps_per_s']:.2f}x")
+        for other in ("versus", "strict"):
+            v = by.get((m, n, dt, other))
+            if not label and v is not None:
+                print(f"{m} N~{n} {dt}: rows / {other} "
+                      f"{r['particle_steps_per_s'] / v['particle_steps_per_s']:.2f}x")
     return 0
 
 

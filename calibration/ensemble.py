@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from calibration import problem as single
+from rocksph_jax.sph.compile_options import jit
 from rocksph_jax.sph.materials.flaws import flaw_log_draws
 
 __all__ = ["EnsembleProblem", "noise_sigma", "member_draws", "ensemble_problem", "check_case",
@@ -116,10 +117,10 @@ def _loss(z, sa, params, state, draws, idx, st, target, sigma, **k):
     return jnp.sum(r * r), (r, out[target.shape[0]:])
 
 
-_eval = jax.jit(_members, static_argnames=_STATIC)
-_out_jac = {"forward": jax.jit(jax.jacfwd(_outputs, has_aux=True), static_argnames=_STATIC),
-            "reverse": jax.jit(jax.jacrev(_outputs, has_aux=True), static_argnames=_STATIC)}
-_loss_grad_rev = jax.jit(jax.value_and_grad(_loss, has_aux=True), static_argnames=_STATIC)
+_eval = jit(_members, static_argnames=_STATIC)
+_out_jac = {"forward": jit(jax.jacfwd(_outputs, has_aux=True), static_argnames=_STATIC),
+            "reverse": jit(jax.jacrev(_outputs, has_aux=True), static_argnames=_STATIC)}
+_loss_grad_rev = jit(jax.value_and_grad(_loss, has_aux=True), static_argnames=_STATIC)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -47,15 +47,15 @@ def tiny_setup(*extra: str):
 def synthetic_curve(noise_mpa: float = NOISE_MPA, seed: int = SEED, *extra: str
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(strain fraction, noisy stress MPa, clean stress MPa) at every record of the tiny run."""
-    import jax
 
     from rocksph_jax.run import records
     from rocksph_jax.sph import integrate
+    from rocksph_jax.sph.compile_options import jit
 
     s = tiny_setup(*extra)
     st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
-    _, rec = jax.jit(integrate.simulate, static_argnums=(0, 3))(s.model, s.params, st,
-                                                                 s.n_steps)
+    run = jit(integrate.simulate, static_argnums=(0, 3))
+    _, rec = run(s.model, s.params, st, s.n_steps)
     c = records.record_to_curve(s.model, rec)
     e, clean = c["axial_strain"], c["axial_stress_MPa"]
     noisy = clean + noise_mpa * np.random.default_rng(seed).standard_normal(clean.shape)

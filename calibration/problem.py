@@ -32,6 +32,7 @@ import numpy as np
 
 from calibration import curves, losses, transforms
 from calibration.transforms import ParamSpec
+from rocksph_jax.sph.compile_options import jit
 from rocksph_jax.sph.integrate import simulate
 from rocksph_jax.sph.state import Model, Params, State
 
@@ -71,10 +72,10 @@ def _loss(z, sa, params, state, idx, st, target, weights, **k):
     return jnp.sum(r * r), (r, sim)
 
 
-_eval = jax.jit(_run_curve, static_argnames=_STATIC)
-_out_jac = {"forward": jax.jit(jax.jacfwd(_outputs, has_aux=True), static_argnames=_STATIC),
-            "reverse": jax.jit(jax.jacrev(_outputs, has_aux=True), static_argnames=_STATIC)}
-_loss_grad_rev = jax.jit(jax.value_and_grad(_loss, has_aux=True), static_argnames=_STATIC)
+_eval = jit(_run_curve, static_argnames=_STATIC)
+_out_jac = {"forward": jit(jax.jacfwd(_outputs, has_aux=True), static_argnames=_STATIC),
+            "reverse": jit(jax.jacrev(_outputs, has_aux=True), static_argnames=_STATIC)}
+_loss_grad_rev = jit(jax.value_and_grad(_loss, has_aux=True), static_argnames=_STATIC)
 
 
 def raw_specs(fields: Sequence[str]) -> tuple[ParamSpec, ...]:

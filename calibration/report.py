@@ -264,7 +264,8 @@ def format_report(rep: dict[str, Any], start: np.ndarray, specs) -> str:
 
 def provenance(argv: list[str], sets: list[str]) -> dict[str, Any]:
     """Command line (the explicit one that repeats the fit), every --set and the versions
-    (python, jax, jaxlib, numpy, optax, rocksph_jax) for fit.json."""
+    (python, jax, jaxlib, numpy, optax, rocksph_jax) and the XLA arithmetic
+    (`rocksph_jax.sph.compile_options.describe`) for fit.json."""
     import platform
 
     import jax
@@ -272,11 +273,13 @@ def provenance(argv: list[str], sets: list[str]) -> dict[str, Any]:
     import optax
 
     import rocksph_jax
+    from rocksph_jax.sph import compile_options
 
     return {"command_line": list(argv), "sets": list(sets),
             "versions": {"python": platform.python_version(), "jax": jax.__version__,
                          "jaxlib": jaxlib.__version__, "numpy": np.__version__,
-                         "optax": optax.__version__, "rocksph_jax": rocksph_jax.__version__}}
+                         "optax": optax.__version__, "rocksph_jax": rocksph_jax.__version__},
+            "xla_math": compile_options.describe()}
 
 
 def fitted_case(case: dict[str, Any], specs, values: np.ndarray, params) -> dict[str, Any]:

@@ -13,6 +13,9 @@ Typical use::
                           setup.particles.edge_weight)
     final, record = simulate(setup.model, setup.params, state, setup.n_steps)
 
+`rocksph_jax.jit` is `jax.jit` with the solver's XLA options (sums may be reordered: 1.3-2 x
+faster on a CPU; `rocksph_jax.sph.compile_options`); the command line compiles with it.
+
 SI units inside (m, Pa, kg, s; tension positive); mm / MPa / GPa / degrees at the case-file and
 output boundary (curves compression positive).
 """
@@ -36,6 +39,7 @@ _PUBLIC: dict[str, str] = {
     "NeighbourList": "rocksph_jax.sph.neighbours",
     "Model": "rocksph_jax.sph.state", "Params": "rocksph_jax.sph.state",
     "State": "rocksph_jax.sph.state",
+    "jit": "rocksph_jax.sph.compile_options",
 }
 
 
@@ -70,6 +74,7 @@ __all__ = [
     "initial_state",
     "step",
     "simulate",
+    "jit",
     "run_chunked",
     "record_to_curve",
     "SimulationError",

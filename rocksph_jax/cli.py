@@ -8,6 +8,7 @@ field and the allowed range (exit status 2), never a traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -184,6 +185,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="do not use JAX's persistent compilation cache (default: on, in "
                    "$ROCKSPH_COMPILE_CACHE_DIR or ~/.cache/rocksph_jax/xla; env "
                    "ROCKSPH_COMPILE_CACHE=off also turns it off)")
+    p.add_argument("--strict-math", action="store_true",
+                   help="compile the solver's arithmetic in strict IEEE order (default: XLA may "
+                   "reorder sums and fuse multiply-adds, about 1.3-2x faster on a CPU; NaN, inf "
+                   "and division stay exact; env ROCKSPH_REASSOCIATE=off does the same)")
     sub = p.add_subparsers(dest="command", required=True)
 
     def case_args(sp):
@@ -259,6 +264,8 @@ def main(argv: list[str] | None = None) -> int:
     from rocksph_jax import compile_cache
 
     words = sys.argv[1:] if argv is None else argv
+    if "--strict-math" in words:  # read when the solver's functions are wrapped (at import)
+        os.environ["ROCKSPH_REASSOCIATE"] = "off"
     if "--no-compile-cache" not in words:
         compile_cache.quiet_xla_logs()  # before JAX loads (the subcommand parsers load it)
     args = _parser().parse_args(argv)

@@ -7,6 +7,7 @@ import pytest
 
 from rocksph_jax.run import chunks, records
 from rocksph_jax.sph import integrate
+from rocksph_jax.sph.compile_options import jit
 from tests import _scales, _sph
 
 K, G, RHO = 3.31e9, 2.5e9, 2410.0
@@ -53,7 +54,8 @@ def test_chunked_equals_single_call_and_overflow_is_recovered():
     s = _sph.elastic_twin(2.0, "float64")
     n = 400
     st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
-    single, rec = jax.jit(integrate.simulate, static_argnums=(0, 3))(s.model, s.params, st, n)
+    # the chunk loop's compilation (the solver's XLA options), so the two are bitwise equal
+    single, rec = jit(integrate.simulate, static_argnums=(0, 3))(s.model, s.params, st, n)
     # chunks of 160, 160 and a shorter last one of 80 steps: ONE compiled step function (at
     # most one new cache entry; none if an earlier test compiled this shape already)
     compiled = chunks._jit_simulate._cache_size()

@@ -16,7 +16,8 @@ Contract with the solver (the data handed in; units SI unless the name says othe
   zz, `damage` (N,) in [0, 1], `plastic_strain` (N,), `fail_mode` (N,) int: 0 intact, 1 tensile
   first, 2 shear first. `velocity` is optional (`OPTIONAL_SNAPSHOT_ARRAYS`): run files of format
   1 have none, and `read_run` then leaves it out of the dict.
-* **meta**: dict with `version`, `jax_version`, `dtype` (str), `case` (the resolved case as the
+* **meta**: dict with `version`, `jax_version`, `dtype` (str), optional `xla_math` ("reassociate"
+  or "strict", `rocksph_jax.sph.compile_options`), `case` (the resolved case as the
   nested dict of its TOML; TOML has no null, so keys whose value is None are left out of the
   stored text) and `params` (name -> float, SI; the unit is read from the name's suffix).
 
@@ -122,7 +123,7 @@ def validate_snapshot(snap: Mapping[str, Any], index: int = 0) -> dict[str, Any]
 def _provenance(meta: Mapping[str, Any]) -> dict[str, str]:
     return {
         "version": str(meta["version"]), "jax_version": str(meta["jax_version"]),
-        "dtype": str(meta["dtype"]),
+        "dtype": str(meta["dtype"]), "xla_math": str(meta.get("xla_math", "unrecorded")),
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "host": socket.gethostname(), "python": platform.python_version(),
         "numpy": np.__version__, "h5py": h5py.__version__,

@@ -40,6 +40,7 @@ import numpy as np
 
 from rocksph_jax.run.records import snapshot_of
 from rocksph_jax.run.signals import Interrupted, Progress, interrupts
+from rocksph_jax.sph.compile_options import jit
 from rocksph_jax.sph.contact import ghost_band_capacity
 from rocksph_jax.sph.integrate import Record, rebuild_neighbours, simulate_upto
 from rocksph_jax.sph.state import Model, Params, State
@@ -101,10 +102,10 @@ class RunOutput:
 
 # One compiled function per run: every chunk has the shape of `chunk_steps` steps, the last
 # (shorter) one runs its first n_active steps only (`simulate_upto`).
-_jit_simulate = jax.jit(simulate_upto, static_argnums=(0, 3))
-_vmapped = jax.jit(jax.vmap(simulate_upto, in_axes=(None, 0, 0, None, None)),
+_jit_simulate = jit(simulate_upto, static_argnums=(0, 3))
+_vmapped = jit(jax.vmap(simulate_upto, in_axes=(None, 0, 0, None, None)),
                    static_argnums=(0, 3))
-_vrebuild = jax.jit(jax.vmap(rebuild_neighbours, in_axes=(None, 0, 0)), static_argnums=0)
+_vrebuild = jit(jax.vmap(rebuild_neighbours, in_axes=(None, 0, 0)), static_argnums=0)
 
 
 def grow_capacity(model: Model, state: State) -> Model:

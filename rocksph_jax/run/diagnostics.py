@@ -4,18 +4,18 @@ friction on the particles touching a platen. Used by the batch runner for every 
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
 from rocksph_jax.sph import integrate
+from rocksph_jax.sph.compile_options import jit
 from rocksph_jax.sph.state import Model, Params, State
 
 __all__ = ["platen_friction_check"]
 
-_step = jax.jit(integrate.step, static_argnums=0)
+_step = jit(integrate.step, static_argnums=0)
 
 
-@jax.jit
+@jit
 def _sign_stats(ft, normal, vx, x, ux, centre, v_eps):
     contact_ = ft != 0
     slip = contact_ & (jnp.abs(vx) > v_eps)

@@ -25,6 +25,7 @@ import numpy as np
 from rocksph_jax import __version__, io
 from rocksph_jax.case import config
 from rocksph_jax.report.metrics import run_summary
+from rocksph_jax.sph import compile_options
 from rocksph_jax.sph.integrate import Record
 from rocksph_jax.sph.materials.mixed import weaken
 from rocksph_jax.sph.state import Model, Params, State
@@ -148,6 +149,7 @@ def run_meta(setup: config.Setup, params: Params | None = None) -> dict:
     return {
         "version": __version__,
         "jax_version": jax.__version__,
+        "xla_math": compile_options.describe(),
         "dtype": setup.model.dtype,
         "case": setup.case,
         "params": params_dict(setup.params if params is None else params),

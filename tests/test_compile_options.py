@@ -1,0 +1,49 @@
+"""The solver's XLA options reorder sums and nothing else: in float64 a run compiled with them
+equals the strict-IEEE run to round-off; off by environment, recorded in a run's provenance."""
+
+import jax
+import numpy as np
+
+from rocksph_jax.run import records
+from rocksph_jax.sph import compile_options, integrate
+from tests import _sph
+
+
+def test_reassociation_changes_round_off_only():
+    """Default physics on a flawed 20 x 40 mm specimen at dx 2 mm, float64, fast platen, 800
+    steps (failure, rebuilds): state and curve of the two compilations within 1e-10 of their
+    physical scales."""
+    s = _sph.setup(None, "specimen.width_mm=20", "specimen.height_mm=40", "specimen.dx_mm=2",
+                   "flaws.0.length_mm=6", "flaws.0.centre_mm=[10.0,20.0]",
+                   "loading.platen_speed_m_s=2.0", 'numerics.dtype="float64"')
+    assert compile_options.compiler_options() == compile_options.REASSOCIATE
+    runs, nums = {}, (0, 3)
+    for name, fn in (("reassociate", compile_options.jit(integrate.simulate, static_argnums=nums)),
+                     ("strict", jax.jit(integrate.simulate, static_argnums=nums))):
+        st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
+        runs[name] = fn(s.model, s.params, st, 800)
+    (fast, rec), (strict, ref) = runs["reassociate"], runs["strict"]
+    assert int(np.sum(np.asarray(strict.fail_mode) > 0)) > 10  # failure happened
+    force = float(np.max(np.abs(np.asarray(ref.top_force_n_m))))  # N/m, the loading's scale
+    stress, speed = force / s.model.width_m, float(s.params.platen_speed_m_s)
+    assert stress > 1e6
+    disp = float(np.max(np.abs(np.asarray(ref.top_disp_m))))
+    for name, got, want, scale in [
+        ("sigma", fast.sigma, strict.sigma, stress), ("u", fast.u, strict.u, disp),
+        ("v", fast.v, strict.v, speed), ("damage_cbrt", fast.damage_cbrt, strict.damage_cbrt, 1.0),
+        ("top_force", rec.top_force_n_m, ref.top_force_n_m, force),
+    ]:
+        err = float(np.max(np.abs(np.asarray(got) - np.asarray(want))))
+        assert err <= 1e-10 * scale, (name, err / scale)
+
+
+def test_off_by_environment_and_recorded(monkeypatch):
+    s = _sph.setup(None, "specimen.dx_mm=2")
+    assert records.run_meta(s)["xla_math"] == "reassociate"
+    for word in ("off", "0", "False", " no "):
+        monkeypatch.setenv("ROCKSPH_REASSOCIATE", word)
+        assert compile_options.compiler_options() is None
+        assert compile_options.describe() == "strict"
+        assert records.run_meta(s)["xla_math"] == "strict"
+    monkeypatch.setenv("ROCKSPH_REASSOCIATE", "on")
+    assert compile_options.describe() == "reassociate"
