@@ -20,9 +20,9 @@ dx 2 / 1 / 0.5 mm.
 solver's own functions reorder sums: `rocksph_jax.sph.compile_options`).
 
 `--set KEY=VALUE` (repeatable) applies a case override to every row; `--versus "K=V ..."` runs
-every row a second time with those overrides as well (row label `versus`), alternating with
-the plain row, so that a before / after table comes from one run on one machine; `--repeats N`
-times each row N times and keeps the best.
+every row a second time with those overrides as well (row label `versus`), so that a before /
+after table comes from one run on one machine; `--repeats N` times N rounds, each variant of a
+row once per round in turn (all compiled and loaded first), and keeps each variant's best.
 
 (dx 1 / 0.5 / 0.25 / 0.125 mm: ~5k / 20k / 80k / 320k particles; the accelerator check). `--pieces`
 runs the 45 deg case with the pieces added one at a time: "elastic45" (all failure physics,
@@ -60,9 +60,9 @@ PIECES = {
 }
 
 
-def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int,
-            extra: tuple[str, ...] = (), repeats: int = 1, label: str = "",
-            strict: bool = False) -> dict:
+def _prepare(model_name: str, dx_mm: float, dtype: str, n_steps: int,
+             extra: tuple[str, ...], strict: bool) -> dict:
+    """One row's setup, compiled function and loaded state (the compile and load timed)."""
     from rocksph_jax import build, initial_state, load_case, simulate
     from rocksph_jax.sph import compile_options
 
@@ -80,28 +80,42 @@ def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int,
     sim = jax.jit(simulate, static_argnums=(0, 3), compiler_options=options)
     t0 = time.perf_counter()
     st, _ = jax.block_until_ready(sim(s.model, s.params, st, n_steps))
-    compile_s = time.perf_counter() - t0
-    wall = float("inf")
+    return {"setup": s, "sim": sim, "state": st, "first_s": time.perf_counter() - t0,
+            "xla_math": "strict" if options is None else "reassociate", "wall": float("inf")}
+
+
+def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int,
+            variants: list[tuple[str, tuple[str, ...], bool]], repeats: int = 1) -> list[dict]:
+    """One row per variant (label, case overrides, strict math): every variant compiled and
+    loaded first, then `repeats` rounds that time each variant in turn (best kept), so that a
+    slow phase of a shared machine hits all of them alike."""
+    rows = [_prepare(model_name, dx_mm, dtype, n_steps, extra, strict)
+            for _, extra, strict in variants]
     for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(sim(s.model, s.params, st, n_steps))
-        wall = min(wall, time.perf_counter() - t0)
-    n = s.particles.n
-    return {
-        "model": model_name,
-        "variant": label,
-        "sets": list(extra),
-        "xla_math": "strict" if options is None else "reassociate",
-        "n_particles": n,
-        "dtype": dtype,
-        "n_steps": n_steps,
-        "wall_s": round(wall, 4),
-        "particle_steps_per_s": n * n_steps / wall,
-        "compile_s": round(compile_s - wall, 2),  # the first call less one timed call
-        "neighbour_capacity": s.model.neighbour_capacity,
-        "overflow": bool(out[0].nbrs.overflow),
-        "device": str(jax.devices()[0].device_kind),
-    }
+        for r in rows:
+            s = r["setup"]
+            t0 = time.perf_counter()
+            r["out"] = jax.block_until_ready(r["sim"](s.model, s.params, r["state"], n_steps))
+            r["wall"] = min(r["wall"], time.perf_counter() - t0)
+    out = []
+    for (label, extra, _), r in zip(variants, rows, strict=True):
+        s, wall, n = r["setup"], r["wall"], r["setup"].particles.n
+        out.append({
+            "model": model_name,
+            "variant": label,
+            "sets": list(extra),
+            "xla_math": r["xla_math"],
+            "n_particles": n,
+            "dtype": dtype,
+            "n_steps": n_steps,
+            "wall_s": round(wall, 4),
+            "particle_steps_per_s": n * n_steps / wall,
+            "compile_s": round(r["first_s"] - wall, 2),  # the first call less one timed call
+            "neighbour_capacity": s.model.neighbour_capacity,
+            "overflow": bool(r["out"][0].nbrs.overflow),
+            "device": str(jax.devices()[0].device_kind),
+        })
+    return out
 
 
 def main(argv=None) -> int:
@@ -129,8 +143,9 @@ def main(argv=None) -> int:
                     help="run every row also with these overrides (after --set), alternating")
     ap.add_argument("--versus-strict", action="store_true",
                     help="run every row also compiled in strict IEEE order (the solver's XLA "
-                    "options off: rocksph_jax.sph.compile_options), alternating; label `strict`")
-    ap.add_argument("--repeats", type=int, default=1, help="timed calls per row, best kept")
+                    "options off: rocksph_jax.sph.compile_options); label `strict`")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="timed rounds (each variant of a row once per round), best kept")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error(f"--repeats {args.repeats}: allowed >= 1")
@@ -151,8 +166,8 @@ def main(argv=None) -> int:
     models = args.models.split(",")
     if args.pieces:
         models, sizes = list(PIECES), [(1.0, 200 if args.quick else 1000)]
-    rows = [measure(m, dx, dt, n, extra, args.repeats, label, strict) for m in models
-            for dt in dtypes for dx, n in sizes for label, extra, strict in variants]
+    rows = [row for m in models for dt in dtypes for dx, n in sizes
+            for row in measure(m, dx, dt, n, variants, args.repeats)]
     if args.pieces:  # step cost of each cumulative model relative to the elastic one
         base = {label: next(r for r in rows if r["variant"] == label) for label, *_ in variants}
         for r in rows:
