@@ -41,3 +41,21 @@ def assert_curves_close(got: dict, want: dict, setup, rtol: float = 1e-9) -> Non
     for name, scale in curve_scales(setup).items():
         err = float(np.max(np.abs(np.asarray(got[name]) - np.asarray(want[name]))))
         assert err <= rtol * scale, (name, err / scale)
+
+
+def assert_runs_close(got: tuple, want: tuple, setup, rtol: float = 1e-10) -> None:
+    """Two `simulate` results (final State, Record) of one loaded run: stress, displacement,
+    velocity, damage and the platen force within rtol x their scales, taken from `want`'s
+    loading (its largest platen force and displacement, the platen speed; damage 1)."""
+    (a, rec), (b, ref) = got, want
+    force = float(np.max(np.abs(np.asarray(ref.top_force_n_m))))  # N/m, the loading's scale
+    stress, speed = force / setup.model.width_m, float(setup.params.platen_speed_m_s)
+    assert stress > 1e6  # loaded: the scales are physical
+    disp = float(np.max(np.abs(np.asarray(ref.top_disp_m))))
+    for name, x, y, scale in [
+        ("sigma", a.sigma, b.sigma, stress), ("u", a.u, b.u, disp), ("v", a.v, b.v, speed),
+        ("damage_cbrt", a.damage_cbrt, b.damage_cbrt, 1.0),
+        ("top_force", rec.top_force_n_m, ref.top_force_n_m, force),
+    ]:
+        err = float(np.max(np.abs(np.asarray(x) - np.asarray(y))))
+        assert err <= rtol * scale, (name, err / scale)

@@ -6,7 +6,7 @@ import numpy as np
 
 from rocksph_jax.run import records
 from rocksph_jax.sph import compile_options, integrate
-from tests import _sph
+from tests import _scales, _sph
 
 
 def test_reassociation_changes_round_off_only():
@@ -22,19 +22,8 @@ def test_reassociation_changes_round_off_only():
                      ("strict", jax.jit(integrate.simulate, static_argnums=nums))):
         st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
         runs[name] = fn(s.model, s.params, st, 800)
-    (fast, rec), (strict, ref) = runs["reassociate"], runs["strict"]
-    assert int(np.sum(np.asarray(strict.fail_mode) > 0)) > 10  # failure happened
-    force = float(np.max(np.abs(np.asarray(ref.top_force_n_m))))  # N/m, the loading's scale
-    stress, speed = force / s.model.width_m, float(s.params.platen_speed_m_s)
-    assert stress > 1e6
-    disp = float(np.max(np.abs(np.asarray(ref.top_disp_m))))
-    for name, got, want, scale in [
-        ("sigma", fast.sigma, strict.sigma, stress), ("u", fast.u, strict.u, disp),
-        ("v", fast.v, strict.v, speed), ("damage_cbrt", fast.damage_cbrt, strict.damage_cbrt, 1.0),
-        ("top_force", rec.top_force_n_m, ref.top_force_n_m, force),
-    ]:
-        err = float(np.max(np.abs(np.asarray(got) - np.asarray(want))))
-        assert err <= 1e-10 * scale, (name, err / scale)
+    assert int(np.sum(np.asarray(runs["strict"][0].fail_mode) > 0)) > 10  # failure happened
+    _scales.assert_runs_close(runs["reassociate"], runs["strict"], s, rtol=1e-10)
 
 
 def test_off_by_environment_and_recorded(monkeypatch):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rocksph_jax.sph import integrate, neighbours
-from tests import _sph
+from tests import _scales, _sph
 
 
 def _as_sets(nl):
@@ -93,17 +93,7 @@ def test_the_skin_is_a_speed_setting_only():
         model = s.model.replace(skin_over_dx=skin, neighbour_capacity=k)
         st = integrate.initial_state(model, s.params, s.particles.X0, s.particles.edge_weight)
         runs[skin] = sim(model, s.params, st, 800)
-    (thin, rec), (thick, ref) = runs[0.1], runs[0.3]
+    (thin, _), (thick, _) = runs[0.1], runs[0.3]
     assert not bool(thin.nbrs.overflow) and not bool(thick.nbrs.overflow)
     assert int(thin.nbrs.n_builds) > int(thick.nbrs.n_builds) >= 2
-    force = float(np.max(np.abs(np.asarray(ref.top_force_n_m))))  # N/m, the loading's scale
-    stress, speed = force / s.model.width_m, float(s.params.platen_speed_m_s)
-    assert stress > 1e6  # loaded: the scales are physical
-    disp = float(np.max(np.abs(np.asarray(ref.top_disp_m))))
-    for name, got, want, scale in [
-        ("sigma", thin.sigma, thick.sigma, stress), ("u", thin.u, thick.u, disp),
-        ("v", thin.v, thick.v, speed), ("damage_cbrt", thin.damage_cbrt, thick.damage_cbrt, 1.0),
-        ("top_force", rec.top_force_n_m, ref.top_force_n_m, force),
-    ]:
-        err = float(np.max(np.abs(np.asarray(got) - np.asarray(want))))
-        assert err <= 1e-10 * scale, (name, err / scale)
+    _scales.assert_runs_close(runs[0.1], runs[0.3], s, rtol=1e-10)
