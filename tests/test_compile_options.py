@@ -1,6 +1,11 @@
 """The solver's XLA options reorder sums and nothing else: in float64 a run compiled with them
 equals the strict-IEEE run to round-off; off by environment, recorded in a run's provenance."""
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import jax
 import numpy as np
 
@@ -28,11 +33,16 @@ def test_reassociation_changes_round_off_only():
 
 def test_off_by_environment_and_recorded(monkeypatch):
     s = _sph.setup(None, "specimen.dx_mm=2")
-    assert records.run_meta(s)["xla_math"] == "reassociate"
+    assert records.run_meta(s)["xla_math"] == compile_options.describe() == "reassociate"
     for word in ("off", "0", "False", " no "):
         monkeypatch.setenv("ROCKSPH_REASSOCIATE", word)
-        assert compile_options.compiler_options() is None
-        assert compile_options.describe() == "strict"
-        assert records.run_meta(s)["xla_math"] == "strict"
+        assert not compile_options.from_environment()
     monkeypatch.setenv("ROCKSPH_REASSOCIATE", "on")
-    assert compile_options.describe() == "reassociate"
+    assert compile_options.from_environment()
+    # read once, at import: a fresh interpreter with the switch off compiles and records strict
+    code = ("from rocksph_jax.sph import compile_options as c; "
+            "print(c.describe(), c.compiler_options())")
+    env = {**os.environ, "ROCKSPH_REASSOCIATE": "off", "JAX_PLATFORMS": "cpu"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True, cwd=Path(__file__).resolve().parents[1])
+    assert out.stdout.split() == ["strict", "None"]

@@ -10,8 +10,8 @@ another order, so a float32 curve differs from the strict one by float32 round-o
 post-peak fragmentation of a specimen amplifies, as any change of summation order does; in
 float64 the two agree to round-off). Measured in docs/performance.md ("Speed IX").
 
-Off: `ROCKSPH_REASSOCIATE=off` (also `0`, `false`, `no`) in the environment before
-`rocksph_jax` is imported (the command line reads it at start-up). On a GPU the options are
+Off: `ROCKSPH_REASSOCIATE=off` (also `0`, `false`, `no`) in the environment before the solver
+is imported (read once, then; `rocksph --strict-math` sets it at start-up). On a GPU the options are
 ignored (they are XLA:CPU's).
 """
 
@@ -23,7 +23,7 @@ from typing import Any
 
 import jax
 
-__all__ = ["REASSOCIATE", "compiler_options", "describe", "jit"]
+__all__ = ["REASSOCIATE", "compiler_options", "describe", "from_environment", "jit"]
 
 _OFF = {"0", "off", "false", "no"}
 
@@ -38,21 +38,29 @@ REASSOCIATE: dict[str, bool] = {
 }
 
 
+def from_environment() -> bool:
+    """Whether `ROCKSPH_REASSOCIATE` asks for reassociation (unset: yes)."""
+    return os.environ.get("ROCKSPH_REASSOCIATE", "on").strip().lower() not in _OFF
+
+
+# Read once, when the solver is first imported: the programs wrapped at import (the chunk
+# loop's, the calibration's) and the provenance that `describe` writes agree by construction.
+_REASSOCIATE_ON = from_environment()
+
+
 def compiler_options() -> dict[str, bool] | None:
-    """The options `jit` passes to XLA: `REASSOCIATE`, or None when `ROCKSPH_REASSOCIATE` is
-    off."""
-    if os.environ.get("ROCKSPH_REASSOCIATE", "on").strip().lower() in _OFF:
-        return None
-    return dict(REASSOCIATE)
+    """The options `jit` passes to XLA: `REASSOCIATE`, or None when `ROCKSPH_REASSOCIATE` was
+    off at import."""
+    return dict(REASSOCIATE) if _REASSOCIATE_ON else None
 
 
 def describe() -> str:
     """"reassociate" or "strict" (IEEE order): what a run's provenance records."""
-    return "strict" if compiler_options() is None else "reassociate"
+    return "reassociate" if _REASSOCIATE_ON else "strict"
 
 
 def jit(fun: Callable, **kwargs: Any) -> Any:
-    """`jax.jit(fun, **kwargs)` compiled with `compiler_options()` (read now, at wrapping).
+    """`jax.jit(fun, **kwargs)` compiled with `compiler_options()`.
 
     For top-level programs only (JAX takes compiler options on the outermost jit): the run's
     chunk function, the calibration's curve and Jacobian, not a function called inside another
