@@ -13,7 +13,7 @@ Typical use::
                           setup.particles.edge_weight)
     final, record = simulate(setup.model, setup.params, state, setup.n_steps)
 
-`rocksph_jax.jit` is `jax.jit` with the solver's XLA options (sums may be reordered: 1.3-2 x
+`rocksph_jax.jit` is `jax.jit` with the solver's XLA options (sums may be reordered: 1.1-1.7 x
 faster on a CPU; `rocksph_jax.sph.compile_options`); the command line compiles with it.
 
 SI units inside (m, Pa, kg, s; tension positive); mm / MPa / GPa / degrees at the case-file and

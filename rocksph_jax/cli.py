@@ -187,8 +187,9 @@ def _parser() -> argparse.ArgumentParser:
                    "ROCKSPH_COMPILE_CACHE=off also turns it off)")
     p.add_argument("--strict-math", action="store_true",
                    help="compile the solver's arithmetic in strict IEEE order (default: XLA may "
-                   "reorder sums and fuse multiply-adds, about 1.3-2x faster on a CPU; NaN, inf "
-                   "and division stay exact; env ROCKSPH_REASSOCIATE=off does the same)")
+                   "reorder sums and fuse multiply-adds: on a CPU 1.1-1.7x faster runs, 1.6-1.9x "
+                   "faster Jacobians; NaN, inf and division stay exact; env "
+                   "ROCKSPH_REASSOCIATE=off does the same)")
     sub = p.add_subparsers(dest="command", required=True)
 
     def case_args(sp):
