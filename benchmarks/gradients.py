@@ -77,14 +77,24 @@ def _time(fn, *args) -> tuple[float, float]:
     return t1 - t0, time.perf_counter() - t1
 
 
-def measure(dx_mm: float, n_steps: int, dtype: str = "float32") -> dict[str, float]:
+def _jit(strict: bool):
+    """The project's `jit` (reordered sums), or plain `jax.jit` (strict IEEE order)."""
+    import jax
+
+    from rocksph_jax.sph import compile_options
+
+    return jax.jit if strict else compile_options.jit
+
+
+def measure(dx_mm: float, n_steps: int, dtype: str = "float32",
+            strict: bool = False) -> dict[str, float]:
     """One row of the table for a scene of spacing dx_mm run for n_steps steps."""
     import jax
     import jax.numpy as jnp
 
     from rocksph_jax.sph import integrate
-    from rocksph_jax.sph.compile_options import jit
 
+    jit = _jit(strict)
     s = _setup(dx_mm, dtype)
     model, params = s.model, s.params
     st = integrate.initial_state(model, params, s.particles.X0, s.particles.edge_weight)
@@ -111,14 +121,15 @@ def measure(dx_mm: float, n_steps: int, dtype: str = "float32") -> dict[str, flo
 
 
 def default_ratio(dx_mm: float = 1.0, n_steps: int = 100, repeats: int = 3,
-                  sets: tuple[str, ...] = ()) -> dict:
+                  sets: tuple[str, ...] = (), strict: bool = False) -> dict:
     """jacfwd / forward wall time of the default case's record curve (see the docstring)."""
     import jax
     import jax.numpy as jnp
 
     from rocksph_jax.case import config
     from rocksph_jax.sph import compile_options, integrate
-    from rocksph_jax.sph.compile_options import jit
+
+    jit = _jit(strict)
 
     s = config.build(config.load_case(None, [f"specimen.dx_mm={dx_mm}",
                                              "numerics.record_every=20", *sets]))
@@ -134,7 +145,7 @@ def default_ratio(dx_mm: float = 1.0, n_steps: int = 100, repeats: int = 3,
 
     row: dict = {"dx_mm": dx_mm, "n_particles": int(s.particles.n), "n_steps": n_steps,
                  "neighbour_capacity": model.neighbour_capacity,
-                 "xla_math": compile_options.describe()}
+                 "xla_math": "strict" if strict else compile_options.describe()}
     for name, fn in (("forward", jit(curve)), ("jacfwd", jit(jax.jacfwd(curve)))):
         jax.block_until_ready(fn(theta, st))  # compile
         times = []
@@ -160,17 +171,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="case override of the --default case (repeatable)")
     p.add_argument("--strict-math", action="store_true",
-                   help="compile in strict IEEE order (ROCKSPH_REASSOCIATE=off: the solver's "
-                   "XLA options off), for a before / after pair")
+                   help="compile in strict IEEE order (plain jax.jit: the solver's XLA options "
+                   "off), for a before / after pair")
     args = p.parse_args(argv)
-    if args.strict_math:
-        os.environ["ROCKSPH_REASSOCIATE"] = "off"
     if args.set and not args.default:
         p.error("--set: allowed with --default only")
     if args.default:
         import jax
 
-        row = default_ratio(args.dx_mm, sets=tuple(args.set))
+        row = default_ratio(args.dx_mm, sets=tuple(args.set), strict=args.strict_math)
         if args.json:
             print(json.dumps([row]))
         else:
@@ -187,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
             [(2.5, 200), (2.5, 400), (2.5, 800), (1.25, 200), (1.25, 400), (0.625, 200)])
     rows = []
     for dx, n in grid:
-        rows.append(measure(dx, n, args.dtype))
+        rows.append(measure(dx, n, args.dtype, args.strict_math))
         if not args.json:
             print(f"  measured dx {dx} mm, {n} steps", file=sys.stderr, flush=True)
     if args.json:
