@@ -47,6 +47,22 @@ def test_deformed_lattice_equals_brute_force():
     assert all(i in sets[j] for i in range(len(sets)) for j in sets[i])
 
 
+def test_compiled_build_is_the_op_by_op_build():
+    """The host-side builds (initial table, rebuild after a growth) go through one compiled
+    program; it must give the table the op-by-op build gives, bitwise, on a deformed lattice."""
+    s = _sph.setup(None, "specimen.dx_mm=2")
+    X0 = jnp.asarray(s.particles.X0, jnp.float32)
+    u = jnp.asarray(np.random.default_rng(5).normal(0, 0.05 * s.model.dx_m, X0.shape),
+                    jnp.float32)
+    eager = integrate.rebuild_neighbours(s.model, X0, u)
+    compiled = integrate.rebuild_neighbours_compiled(s.model, X0, u)
+    for a, b in zip(jax.tree_util.tree_leaves(eager), jax.tree_util.tree_leaves(compiled),
+                    strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert not bool(compiled.overflow)
+    assert _as_sets(compiled) == neighbours.brute_force(np.asarray(X0 + u), s.model.cutoff_m)
+
+
 def test_overflow_is_detected_and_sticky():
     rng = np.random.default_rng(0)
     X0 = jnp.asarray(rng.uniform([0, 0], [0.01, 0.01], size=(300, 2)))

@@ -42,7 +42,12 @@ from rocksph_jax.run.records import snapshot_of
 from rocksph_jax.run.signals import Interrupted, Progress, interrupts
 from rocksph_jax.sph.compile_options import jit
 from rocksph_jax.sph.contact import ghost_band_capacity
-from rocksph_jax.sph.integrate import Record, rebuild_neighbours, simulate_upto
+from rocksph_jax.sph.integrate import (
+    Record,
+    rebuild_neighbours,
+    rebuild_neighbours_compiled,
+    simulate_upto,
+)
 from rocksph_jax.sph.state import Model, Params, State
 
 __all__ = [
@@ -167,7 +172,7 @@ def _outside(model: Model, p: np.ndarray) -> np.ndarray:
 
 
 def _with_capacity(model: Model, state: State) -> State:
-    nbrs = rebuild_neighbours(model, state.X0, state.u)
+    nbrs = rebuild_neighbours_compiled(model, state.X0, state.u)
     nbrs = dataclasses.replace(nbrs, n_builds=state.nbrs.n_builds + 1)
     return state.replace(nbrs=nbrs)
 

@@ -40,7 +40,7 @@ from rocksph_jax.sph.materials.regularisation import nonlocal_strain, smoothing_
 from rocksph_jax.sph.state import FAIL_NONE, FAIL_SHEAR, FAIL_TENSILE, Model, Params, State
 
 __all__ = ["Record", "step", "simulate", "simulate_upto", "initial_state", "cell_grid",
-           "rebuild_neighbours"]
+           "rebuild_neighbours", "rebuild_neighbours_compiled"]
 
 
 @jax.tree_util.register_dataclass
@@ -74,6 +74,13 @@ def rebuild_neighbours(model: Model, X0, u, previous=None) -> neighbours.Neighbo
     return neighbours.build(
         X0, u, model.cutoff_m, model.neighbour_capacity, cell_grid(model), previous
     )
+
+
+# The builds made outside the scan (the initial table, a rebuild at grown capacities) as one
+# compiled program per Model: run op by op, the ~40 primitives of a build cost ~2-3 s of small
+# compiles and dispatches each time (4,972 particles), once more after every capacity growth.
+# Plain jax.jit: strict order like the op-by-op build it replaces, and callable inside a jit.
+rebuild_neighbours_compiled = jax.jit(rebuild_neighbours, static_argnums=0)
 
 
 def _maybe_rebuild(model: Model, state: State, u: jax.Array) -> neighbours.NeighbourList:
@@ -288,7 +295,7 @@ def initial_state(model: Model, params: Params, X0, edge_weight, v0=None, sigma0
         flaw_log_draw=jnp.asarray(flaws.flaw_log_draws(n, seed), dt),
         mass_kg_m=mass,
         edge_weight=jnp.asarray(np.asarray(edge_weight), dt),
-        nbrs=rebuild_neighbours(model, X0, u),
+        nbrs=rebuild_neighbours_compiled(model, X0, u),
         step=jnp.zeros((), jnp.int32),
         work_j_m=jnp.zeros((), dt),
     )
