@@ -22,7 +22,10 @@ solver's own functions reorder sums: `rocksph_jax.sph.compile_options`).
 `--set KEY=VALUE` (repeatable) applies a case override to every row; `--versus "K=V ..."` runs
 every row a second time with those overrides as well (row label `versus`), so that a before /
 after table comes from one run on one machine; `--repeats N` times N rounds, each variant of a
-row once per round in turn (all compiled and loaded first), and keeps each variant's best.
+row once per round in turn (all compiled and loaded first), and keeps each variant's best; with
+N > 1 the table adds the median rate and the spread (slowest / fastest round: on a shared
+machine one compiled program drifts by up to 1.75 x within a process, docs/performance.md
+Speed X), and the JSON the wall of every round (`wall_s_rounds`).
 
 (dx 1 / 0.5 / 0.25 / 0.125 mm: ~5k / 20k / 80k / 320k particles; the accelerator check). `--pieces`
 runs the 45 deg case with the pieces added one at a time: "elastic45" (all failure physics,
@@ -36,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import sys
 import time
 
@@ -81,7 +85,7 @@ def _prepare(model_name: str, dx_mm: float, dtype: str, n_steps: int,
     t0 = time.perf_counter()
     st, _ = jax.block_until_ready(sim(s.model, s.params, st, n_steps))
     return {"setup": s, "sim": sim, "state": st, "first_s": time.perf_counter() - t0,
-            "xla_math": "strict" if options is None else "reassociate", "wall": float("inf")}
+            "xla_math": "strict" if options is None else "reassociate", "walls": []}
 
 
 def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int,
@@ -96,10 +100,11 @@ def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int,
             s = r["setup"]
             t0 = time.perf_counter()
             r["out"] = jax.block_until_ready(r["sim"](s.model, s.params, r["state"], n_steps))
-            r["wall"] = min(r["wall"], time.perf_counter() - t0)
+            r["walls"].append(time.perf_counter() - t0)
     out = []
     for (label, extra, _), r in zip(variants, rows, strict=True):
-        s, wall, n = r["setup"], r["wall"], r["setup"].particles.n
+        s, walls, n = r["setup"], sorted(r["walls"]), r["setup"].particles.n
+        wall = walls[0]
         out.append({
             "model": model_name,
             "variant": label,
@@ -110,6 +115,9 @@ def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int,
             "n_steps": n_steps,
             "wall_s": round(wall, 4),
             "particle_steps_per_s": n * n_steps / wall,
+            "median_particle_steps_per_s": n * n_steps / statistics.median(walls),
+            "spread": walls[-1] / wall,  # slowest round / fastest
+            "wall_s_rounds": [round(w, 4) for w in r["walls"]],
             "compile_s": round(r["first_s"] - wall, 2),  # the first call less one timed call
             "neighbour_capacity": s.model.neighbour_capacity,
             "overflow": bool(r["out"][0].nbrs.overflow),
@@ -182,13 +190,17 @@ def main(argv=None) -> int:
         print(f"{label or 'rows'}: {' '.join(extra) or 'the defaults'}; XLA arithmetic: {math}")
     print(
         f"{'model':8} {'variant':7} {'dtype':8} {'N':>7} {'steps':>6} {'wall s':>8} "
-        f"{'p-steps/s':>11} {'compile s':>9} {'K':>3}" + (" cost/elastic" if args.pieces else "")
+        f"{'p-steps/s':>11} {'compile s':>9} {'K':>3}"
+        + (f" {'median':>11} {'spread':>6}" if args.repeats > 1 else "")
+        + (" cost/elastic" if args.pieces else "")
     )
     for r in rows:
         print(
             f"{r['model']:8} {r['variant']:7} {r['dtype']:8} {r['n_particles']:7d} "
             f"{r['n_steps']:6d} {r['wall_s']:8.3f} {r['particle_steps_per_s']:11.3e} "
             f"{r['compile_s']:9.2f} {r['neighbour_capacity']:3d}"
+            + (f" {r['median_particle_steps_per_s']:11.3e} {r['spread']:6.2f}"
+               if args.repeats > 1 else "")
             + (f" {r['cost_vs_elastic']:12.2f}" if args.pieces else "")
         )
     by = {(r["model"], r["n_particles"], r["dtype"], r["variant"]): r for r in rows}
