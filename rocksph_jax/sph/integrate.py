@@ -77,8 +77,8 @@ def rebuild_neighbours(model: Model, X0, u, previous=None) -> neighbours.Neighbo
 
 
 # The builds made outside the scan (the initial table, a rebuild at grown capacities) as one
-# compiled program per Model: run op by op, the ~40 primitives of a build cost ~2-3 s of small
-# compiles and dispatches each time (4,972 particles), once more after every capacity growth.
+# compiled program per Model: run op by op, a process's first build compiles its ~140
+# primitives one by one (~3 s at 4,972 particles, against ~0.8 s compiled).
 # Plain jax.jit: strict order like the op-by-op build it replaces, and callable inside a jit.
 rebuild_neighbours_compiled = jax.jit(rebuild_neighbours, static_argnums=0)
 
