@@ -22,8 +22,11 @@ reverse_s, forward_peak_mb, jacfwd_peak_mb, reverse_peak_mb) instead of the tabl
 
 the jacfwd / forward ratio of the default case (50 x 100 mm, 45 deg flaw, hard switches; dx
 1 mm: 4,972 particles) as in docs/performance.md: 100 steps from a state loaded by 200 steps,
-`jax.jacfwd` of the record curve w.r.t. the same 4 parameters, best of 3 calls each (compile
-excluded); rows dx_mm, n_particles, n_steps, forward_ms_per_step, jacfwd_ms_per_step, ratio.
+`jax.jacfwd` of the record curve w.r.t. the same 4 parameters, best of `--repeats` (default 5)
+alternating rounds of one forward and one jacfwd call (compile excluded); rows dx_mm,
+n_particles, n_steps, forward_ms_per_step, jacfwd_ms_per_step, ratio (of the two bests) and
+ratio_median (the median over the rounds of each round's jacfwd / forward: both from one phase
+of a shared machine).
 Compiled with the solver's XLA options (`rocksph_jax.sph.compile_options`: sums may be reordered);
 `--strict-math` compiles in strict IEEE order instead (the table before those options).
 `--set KEY=VALUE` (repeatable) adds a case override to that case (for instance
@@ -36,6 +39,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -120,7 +124,7 @@ def measure(dx_mm: float, n_steps: int, dtype: str = "float32",
     return {k: row[k] for k in KEYS}
 
 
-def default_ratio(dx_mm: float = 1.0, n_steps: int = 100, repeats: int = 3,
+def default_ratio(dx_mm: float = 1.0, n_steps: int = 100, repeats: int = 5,
                   sets: tuple[str, ...] = (), strict: bool = False) -> dict:
     """jacfwd / forward wall time of the default case's record curve (see the docstring)."""
     import jax
@@ -146,16 +150,22 @@ def default_ratio(dx_mm: float = 1.0, n_steps: int = 100, repeats: int = 3,
     row: dict = {"dx_mm": dx_mm, "n_particles": int(s.particles.n), "n_steps": n_steps,
                  "neighbour_capacity": model.neighbour_capacity,
                  "xla_math": "strict" if strict else compile_options.describe()}
-    for name, fn in (("forward", jit(curve)), ("jacfwd", jit(jax.jacfwd(curve)))):
+    fns = {"forward": jit(curve), "jacfwd": jit(jax.jacfwd(curve))}
+    for fn in fns.values():
         jax.block_until_ready(fn(theta, st))  # compile
-        times = []
-        for _ in range(repeats):
+    # alternating rounds: a forward and a jacfwd call each, so that both see the same phase of
+    # a shared machine (one compiled program drifts by up to 1.75 x, docs/performance.md)
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
             t0 = time.perf_counter()
             jax.block_until_ready(fn(theta, st))
-            times.append(time.perf_counter() - t0)
-        best = min(times)
-        row[f"{name}_ms_per_step"] = round(1e3 * best / n_steps, 3)
+            times[name].append(time.perf_counter() - t0)
+    for name, ts in times.items():
+        row[f"{name}_ms_per_step"] = round(1e3 * min(ts) / n_steps, 3)
     row["ratio"] = round(row["jacfwd_ms_per_step"] / row["forward_ms_per_step"], 2)
+    row["ratio_median"] = round(statistics.median(
+        j / f for f, j in zip(times["forward"], times["jacfwd"], strict=True)), 2)
     return row
 
 
@@ -170,16 +180,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dx-mm", type=float, default=1.0, help="spacing of the --default case")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="case override of the --default case (repeatable)")
+    p.add_argument("--repeats", type=int, default=5,
+                   help="alternating forward / jacfwd rounds of the --default case (>= 1)")
     p.add_argument("--strict-math", action="store_true",
                    help="compile in strict IEEE order (plain jax.jit: the solver's XLA options "
                    "off), for a before / after pair")
     args = p.parse_args(argv)
     if args.set and not args.default:
         p.error("--set: allowed with --default only")
+    if args.repeats < 1:
+        p.error(f"--repeats {args.repeats}: allowed >= 1")
     if args.default:
         import jax
 
-        row = default_ratio(args.dx_mm, sets=tuple(args.set), strict=args.strict_math)
+        row = default_ratio(args.dx_mm, repeats=args.repeats, sets=tuple(args.set),
+                           strict=args.strict_math)
         if args.json:
             print(json.dumps([row]))
         else:
