@@ -180,20 +180,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dx-mm", type=float, default=1.0, help="spacing of the --default case")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="case override of the --default case (repeatable)")
-    p.add_argument("--repeats", type=int, default=5,
-                   help="alternating forward / jacfwd rounds of the --default case (>= 1)")
+    p.add_argument("--repeats", type=int, default=None,
+                   help="alternating forward / jacfwd rounds of the --default case (>= 1; "
+                   "default 5)")
     p.add_argument("--strict-math", action="store_true",
                    help="compile in strict IEEE order (plain jax.jit: the solver's XLA options "
                    "off), for a before / after pair")
     args = p.parse_args(argv)
     if args.set and not args.default:
         p.error("--set: allowed with --default only")
-    if args.repeats < 1:
+    if args.repeats is not None and not args.default:
+        p.error("--repeats: allowed with --default only")
+    if args.repeats is not None and args.repeats < 1:
         p.error(f"--repeats {args.repeats}: allowed >= 1")
     if args.default:
         import jax
 
-        row = default_ratio(args.dx_mm, repeats=args.repeats, sets=tuple(args.set),
+        row = default_ratio(args.dx_mm, repeats=args.repeats or 5, sets=tuple(args.set),
                            strict=args.strict_math)
         if args.json:
             print(json.dumps([row]))
