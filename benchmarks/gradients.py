@@ -124,7 +124,10 @@ def measure(dx_mm: float, n_steps: int, dtype: str = "float32",
     return {k: row[k] for k in KEYS}
 
 
-def default_ratio(dx_mm: float = 1.0, n_steps: int = 100, repeats: int = 5,
+DEFAULT_REPEATS = 5  # alternating forward / jacfwd rounds of --default
+
+
+def default_ratio(dx_mm: float = 1.0, n_steps: int = 100, repeats: int = DEFAULT_REPEATS,
                   sets: tuple[str, ...] = (), strict: bool = False) -> dict:
     """jacfwd / forward wall time of the default case's record curve (see the docstring)."""
     import jax
@@ -182,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="case override of the --default case (repeatable)")
     p.add_argument("--repeats", type=int, default=None,
                    help="alternating forward / jacfwd rounds of the --default case (>= 1; "
-                   "default 5)")
+                   f"default {DEFAULT_REPEATS})")
     p.add_argument("--strict-math", action="store_true",
                    help="compile in strict IEEE order (plain jax.jit: the solver's XLA options "
                    "off), for a before / after pair")
@@ -196,8 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.default:
         import jax
 
-        row = default_ratio(args.dx_mm, repeats=args.repeats or 5, sets=tuple(args.set),
-                           strict=args.strict_math)
+        row = default_ratio(args.dx_mm, repeats=args.repeats or DEFAULT_REPEATS,
+                            sets=tuple(args.set), strict=args.strict_math)
         if args.json:
             print(json.dumps([row]))
         else:
