@@ -3,6 +3,7 @@
     python benchmarks/twin_points.py --scenes issue --realization=0,0,0,0 \
         --realization=-7.10,50.2,2.18,18.6 [--samples 8] [--radius 0.002] [--json]
     python benchmarks/twin_points.py --scenes issue --interval-check=0.69,-4.91,1.54,-0.86
+    python benchmarks/twin_points.py --scenes issue --information=0,0,0,0 [--step-pct 5]
 
 Points are given as relative errors (%) of cohesion_MPa, softening_threshold,
 tensile_strength_MPa and weibull_m against the truth, on the noisy target of
@@ -30,6 +31,19 @@ folder (as in benchmarks/calibration.py), e.g. `--set model.damage_length_mm=1.8
 --interval-check E: the report's Laplace intervals at the point (forward-mode Jacobian) and the
 check of calibration/interval_check.py: the loss's rise at both ends of each interval against
 its quadratic model's, whether the interval covers the truth, and the flag the check sets.
+
+--information E: how well can one noisy curve determine the parameters at that point, whatever
+the optimiser? The Cramer-Rao bound of an unbiased estimator, cov >= (J^T C^-1 J)^-1, with J
+the trend of the station curve in each parameter (central differences of the mean curve over
+--samples realizations at +- --step-pct %, d stress / d (relative change), MPa) and C the
+stations' covariance: the stated noise alone (a curve the model reproduces exactly, as a twin
+target at its own realization), or noise plus the realization covariance of 2 x --samples runs
+around the point (shrunk half-way to its diagonal; and its diagonal alone), as a measured curve
+is another realization of the crack sequence. Printed per parameter: the bound's std (%) and
+the chance that an estimate with that normal error lands within 5 %, for the stations before
+the measured peak and for all of them. Finite differences of a noisy mean add spurious
+information, so the bound printed is if anything too small (optimistic). Before the peak the
+differences are checked against the forward-mode Jacobian.
 """
 
 from __future__ import annotations
@@ -96,6 +110,122 @@ def realization(prob, truth, point, errors_pct: list[float], samples: int, radiu
             "std_pre_peak_MPa": float(np.sqrt(np.mean(sd[~post] ** 2))),
             "std_post_peak_MPa": float(np.sqrt(np.mean(sd[post] ** 2))),
             "std_max_MPa": float(sd.max()), "binned_loss": binned}
+
+
+def realization_covariance(runs_mpa: np.ndarray, noise_mpa: float,
+                           shrink: float) -> np.ndarray:
+    """(S, S) station covariance, MPa^2: noise^2 I + (1 - shrink) R + shrink diag(R), R the
+    sample covariance (ddof 1) of `runs_mpa` (K, S), the station stress of K realizations."""
+    if not 0.0 <= shrink <= 1.0:
+        raise ValueError(f"shrink = {shrink} is out of range: allowed [0, 1]")
+    r = np.cov(np.asarray(runs_mpa, np.float64), rowvar=False, ddof=1)
+    r = (1.0 - shrink) * r + shrink * np.diag(np.diag(r))
+    return r + noise_mpa**2 * np.eye(r.shape[0])
+
+
+def information_bound(J: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cramer-Rao bound of an unbiased estimate of the P parameters from stations with
+    covariance `cov` (S, S) and sensitivity `J` (S, P): std (P,) and correlation (P, P) of
+    (J^T cov^-1 J)^-1, in the units of J's columns (inf where J does not determine them)."""
+    J = np.asarray(J, np.float64)
+    L = np.linalg.cholesky(np.asarray(cov, np.float64))
+    W = np.linalg.solve(L, J)  # whitened sensitivity: fisher = W^T W
+    u, s, vt = np.linalg.svd(W, full_matrices=False)
+    if s[-1] <= s[0] * 1e-12:
+        return np.full(J.shape[1], np.inf), np.full((J.shape[1],) * 2, np.nan)
+    inv = (vt.T / s**2) @ vt
+    sd = np.sqrt(np.diag(inv))
+    return sd, inv / np.outer(sd, sd)
+
+
+def within_probability(std: np.ndarray, tol: float) -> np.ndarray:
+    """P(|e| < tol) for normal errors e of zero mean and `std` (same units as tol)."""
+    from math import erf, sqrt
+
+    return np.array([erf(tol / (sd * sqrt(2.0))) if np.isfinite(sd) and sd > 0 else
+                     (1.0 if sd == 0 else 0.0) for sd in np.atleast_1d(std)])
+
+
+def joint_within(std: np.ndarray, corr: np.ndarray, tol: float, first: int,
+                 draws: int = 200_000, seed: int = 0) -> float:
+    """P(|e_i| < tol for each of the `first` parameters), e normal with zero mean, `std` and
+    `corr` (seeded Monte Carlo of `draws` samples; 0 where the bound is infinite)."""
+    sd = np.asarray(std, np.float64)[:first]
+    if not np.isfinite(sd).all():
+        return 0.0
+    cov = np.asarray(corr, np.float64)[:first, :first] * np.outer(sd, sd)
+    e = np.random.default_rng(seed).multivariate_normal(np.zeros(first), cov, draws)
+    return float(np.mean(np.all(np.abs(e) < tol, axis=1)))
+
+
+def information(prob, truth, point, errors_pct: list[float], samples: int, step_pct: float,
+                noise_mpa: float, workers: int = 2, seed: int = 5) -> dict:
+    """The Cramer-Rao bounds of --information at the point of `errors_pct` (see the module's
+    docstring): per window and covariance model, std (%) and P(within 5 %) per parameter."""
+    from calibration import transforms
+    from calibration.realization import RADIUS, offsets
+
+    P = len(truth)
+    z0 = point(prob, truth, errors_pct)
+    near = offsets(P, 2 * samples, RADIUS, seed)
+    pts = [z0 + d for d in near]
+    for k in range(P):
+        for sign in (1, -1):
+            e = list(errors_pct)
+            e[k] = (1 + e[k] / 100) * (1 + sign * step_pct / 100) * 100 - 100
+            zk = point(prob, truth, e)
+            pts += [zk + d for d in near[:samples]]
+    with ThreadPoolExecutor(workers) as ex:
+        ys = np.array(list(ex.map(prob.stress, pts))) / 1e6
+    centre, rest = ys[: 2 * samples], ys[2 * samples:].reshape(P, 2, samples, -1).mean(axis=2)
+    J = ((rest[:, 0] - rest[:, 1]) / (2 * step_pct / 100)).T  # (S, P) MPa per relative change
+    _, Jz = prob.stress_jacobian(z0)
+    x = np.asarray(prob.values(z0))
+    J_exact = np.asarray(Jz) / 1e6 * (x / transforms.latent_slope(prob.specs, z0))
+    meas = np.asarray(prob.target.stress)
+    pre = np.arange(meas.size) <= int(np.argmax(meas))
+    noise = noise_mpa**2 * np.eye(meas.size)
+    models = {"noise only": noise,
+              "noise + realization (shrunk 0.5)": realization_covariance(centre, noise_mpa, 0.5),
+              "noise + realization (diagonal)": realization_covariance(centre, noise_mpa, 1.0)}
+    rows = []
+    for window, mask in (("before the peak", pre), ("whole curve", np.ones_like(pre))):
+        for name, cov in models.items():
+            if window == "before the peak" and name != "noise only":
+                continue  # the realization spread before the peak is ~0.002 MPa
+            sd, corr = information_bound(J[mask], cov[np.ix_(mask, mask)])
+            off = np.abs(corr - np.eye(P)) if np.isfinite(corr).all() else np.full((P, P), 1.0)
+            rows.append({"window": window, "covariance": name, "stations": int(mask.sum()),
+                         "std_pct": (100 * sd).tolist(),
+                         "p_within_5pct": within_probability(100 * sd, 5.0).tolist(),
+                         "p_first3_within_5pct": joint_within(100 * sd, corr, 5.0, 3),
+                         "max_abs_corr": float(off.max())})
+    scale = np.abs(J_exact[pre]).max(axis=0)
+    return {"errors_pct": errors_pct, "samples": samples, "step_pct": step_pct,
+            "noise_MPa": noise_mpa, "names": [s.name for s in prob.specs],
+            "fd_vs_jacfwd_pre_peak": (np.abs(J[pre] - J_exact[pre]).max(axis=0) / scale).tolist(),
+            "realization_std_post_peak_MPa": float(np.sqrt(np.mean(
+                np.var(centre[:, ~pre], axis=0, ddof=1)))),
+            "bounds": rows}
+
+
+def _print_information(scene: str, rows: list[dict]) -> None:
+    for r in rows:
+        names = [n.split("_MPa")[0] for n in r["names"]]
+        print(f"scene {scene}: information bound at {r['errors_pct']} (std %; P(within 5 %)); "
+              f"noise {r['noise_MPa']:g} MPa, trend from the mean of {r['samples']} runs at "
+              f"+-{r['step_pct']:g} %, realization std past the peak "
+              f"{r['realization_std_post_peak_MPa']:.3f} MPa")
+        print("  differences / jacfwd before the peak (max |diff| / max |jacfwd|): "
+              + ", ".join(f"{n} {v:.2g}" for n, v in zip(names, r["fd_vs_jacfwd_pre_peak"],
+                                                         strict=True)))
+        print(f"  {'window':<17}{'covariance':<34}{'st.':>4}"
+              + "".join(f"{n:>24}" for n in names) + f"{'P(first 3)':>11}{'max|corr|':>10}")
+        for b in r["bounds"]:
+            cells = "".join(f"{f'{sd:.3g} %; {p:.2f}':>24}" for sd, p in
+                            zip(b["std_pct"], b["p_within_5pct"], strict=True))
+            print(f"  {b['window']:<17}{b['covariance']:<34}{b['stations']:>4}{cells}"
+                  f"{b['p_first3_within_5pct']:>11.3f}{b['max_abs_corr']:>10.4f}")
 
 
 def interval_check(prob, truth, point, errors_pct: list[float]) -> dict:
@@ -174,6 +304,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="case override appended to the scene's (repeatable; own work folder)")
     ap.add_argument("--realization", action="append", default=[], metavar="E1,E2,E3,E4")
     ap.add_argument("--interval-check", action="append", default=[], metavar="E1,E2,E3,E4")
+    ap.add_argument("--information", action="append", default=[], metavar="E1,E2,E3,E4")
+    ap.add_argument("--step-pct", type=float, default=5.0,
+                    help="with --information: the relative step of the differences (%%)")
     ap.add_argument("--samples", type=int, default=8)
     ap.add_argument("--radius", type=float, default=0.002)
     ap.add_argument("--bins", default="", metavar="N,M",
@@ -187,10 +320,12 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--scenes {scene!r}: allowed tiny or issue (one curve)")
     if args.samples < 2 or not args.radius > 0:
         ap.error("--samples: allowed >= 2; --radius: allowed > 0 (latent units)")
-    if args.quick and not (args.realization or args.interval_check):
+    if not 0 < args.step_pct < 50:
+        ap.error(f"--step-pct {args.step_pct}: allowed (0, 50) %")
+    if args.quick and not (args.realization or args.interval_check or args.information):
         args.realization, args.samples = ["0,0,0,0"], 4
-    if not (args.realization or args.interval_check):
-        ap.error("give --realization and / or --interval-check (a point each)")
+    if not (args.realization or args.interval_check or args.information):
+        ap.error("give --realization, --interval-check and / or --information (a point each)")
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -208,6 +343,9 @@ def main(argv: list[str] | None = None) -> int:
                                        args.samples, args.radius, bins=bins,
                                        target_curve=target_curve)
                            for t in args.realization],
+           "information": [information(prob, truth, tw._point, tw._errors(t, "--information"),
+                                       args.samples, args.step_pct, args.noise_mpa)
+                           for t in args.information],
            "interval_check": [interval_check(prob, truth, tw._point,
                                              tw._errors(t, "--interval-check"))
                               for t in args.interval_check]}
@@ -217,6 +355,8 @@ def main(argv: list[str] | None = None) -> int:
             _print_bins(out["realization"])
     if out["interval_check"]:
         _print_check(scene, out["interval_check"])
+    if out["information"]:
+        _print_information(scene, out["information"])
     if args.json:
         print(json.dumps(out, indent=1))
     return 0
