@@ -3,7 +3,7 @@
     python benchmarks/twin_points.py --scenes issue --realization=0,0,0,0 \
         --realization=-7.10,50.2,2.18,18.6 [--samples 8] [--radius 0.002] [--json]
     python benchmarks/twin_points.py --scenes issue --interval-check=0.69,-4.91,1.54,-0.86
-    python benchmarks/twin_points.py --scenes issue --information=0,0,0,0 [--step-pct 5]
+    python benchmarks/twin_points.py --scenes issue --information=0,0,0,0 [--step 0.05]
 
 Points are given as relative errors (%) of cohesion_MPa, softening_threshold,
 tensile_strength_MPa and weibull_m against the truth, on the noisy target of
@@ -33,17 +33,16 @@ check of calibration/interval_check.py: the loss's rise at both ends of each int
 its quadratic model's, whether the interval covers the truth, and the flag the check sets.
 
 --information E: how well can one noisy curve determine the parameters at that point, whatever
-the optimiser? The Cramer-Rao bound of an unbiased estimator, cov >= (J^T C^-1 J)^-1, with J
-the trend of the station curve in each parameter (central differences of the mean curve over
---samples realizations at +- --step-pct %, d stress / d (relative change), MPa) and C the
-stations' covariance: the stated noise alone (a curve the model reproduces exactly, as a twin
-target at its own realization), or noise plus the realization covariance of 2 x --samples runs
-around the point (shrunk half-way to its diagonal; and its diagonal alone), as a measured curve
-is another realization of the crack sequence. Printed per parameter: the bound's std (%) and
-the chance that an estimate with that normal error lands within 5 %, for the stations before
-the measured peak and for all of them. Finite differences of a noisy mean add spurious
-information, so the bound printed is if anything too small (optimistic). Before the peak the
-differences are checked against the forward-mode Jacobian.
+the optimiser? calibration/information.py's Cramer-Rao bound (the trend J from central
+differences of the mean curve over --samples realizations at +- --step latent; the stations'
+covariance C) with three C: the stated noise alone (a curve the model reproduces exactly, as a
+twin target at its own realization), and noise plus the realization covariance of 2 x --samples
+runs around the point (shrunk half-way to its diagonal; and its diagonal alone), as a measured
+curve is another realization of the crack sequence. Printed per parameter: the bound's std (%)
+and the chance that an estimate with that normal error lands within 5 %, alone and for the first
+three parameters together, for the stations up to the measured peak and for all of them; and
+the differences against the forward-mode Jacobian before the peak. Finite differences of a
+noisy mean add spurious information, so the bound is if anything too small (optimistic).
 """
 
 from __future__ import annotations
@@ -112,38 +111,40 @@ def realization(prob, truth, point, errors_pct: list[float], samples: int, radiu
             "std_max_MPa": float(sd.max()), "binned_loss": binned}
 
 
-def realization_covariance(runs_mpa: np.ndarray, noise_mpa: float,
-                           shrink: float) -> np.ndarray:
-    """(S, S) station covariance, MPa^2: noise^2 I + (1 - shrink) R + shrink diag(R), R the
-    sample covariance (ddof 1) of `runs_mpa` (K, S), the station stress of K realizations."""
-    if not 0.0 <= shrink <= 1.0:
-        raise ValueError(f"shrink = {shrink} is out of range: allowed [0, 1]")
-    r = np.cov(np.asarray(runs_mpa, np.float64), rowvar=False, ddof=1)
-    r = (1.0 - shrink) * r + shrink * np.diag(np.diag(r))
-    return r + noise_mpa**2 * np.eye(r.shape[0])
+def information(prob, truth, point, errors_pct: list[float], samples: int, step: float,
+                noise_mpa: float, workers: int = 2, seed: int = 5) -> dict:
+    """calibration/information.py's bound at the point of `errors_pct` (latent step `step`),
+    three covariance models (the stated noise alone; noise + the realization covariance shrunk
+    half-way to its diagonal; its diagonal alone), the chance of landing within 5 % per
+    parameter and for the first three together, and the differences against the forward-mode
+    Jacobian before the peak."""
+    from calibration import information as info
 
-
-def information_bound(J: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Cramer-Rao bound of an unbiased estimate of the P parameters from stations with
-    covariance `cov` (S, S) and sensitivity `J` (S, P): std (P,) and correlation (P, P) of
-    (J^T cov^-1 J)^-1, in the units of J's columns (inf where J does not determine them)."""
-    J = np.asarray(J, np.float64)
-    L = np.linalg.cholesky(np.asarray(cov, np.float64))
-    W = np.linalg.solve(L, J)  # whitened sensitivity: fisher = W^T W
-    u, s, vt = np.linalg.svd(W, full_matrices=False)
-    if s[-1] <= s[0] * 1e-12:
-        return np.full(J.shape[1], np.inf), np.full((J.shape[1],) * 2, np.nan)
-    inv = (vt.T / s**2) @ vt
-    sd = np.sqrt(np.diag(inv))
-    return sd, inv / np.outer(sd, sd)
-
-
-def within_probability(std: np.ndarray, tol: float) -> np.ndarray:
-    """P(|e| < tol) for normal errors e of zero mean and `std` (same units as tol)."""
-    from math import erf, sqrt
-
-    return np.array([erf(tol / (sd * sqrt(2.0))) if np.isfinite(sd) and sd > 0 else
-                     (1.0 if sd == 0 else 0.0) for sd in np.atleast_1d(std)])
+    z0 = point(prob, truth, errors_pct)
+    centre, J = info.sample(prob, z0, samples, step, seed, workers)
+    _, Jz = prob.stress_jacobian(z0)
+    Jz = np.asarray(Jz) / 1e6
+    pre = info.pre_peak(prob)
+    rows = []
+    for name, shrink in (("noise only", None), ("noise + realization (shrunk 0.5)", 0.5),
+                         ("noise + realization (diagonal)", 1.0)):
+        for w in info.summarise(prob, z0, centre, J, noise_mpa, shrink):
+            if w["window"] == "up to the peak" and shrink is not None:
+                continue  # the realization spread before the peak is ~0.002 MPa
+            pct = np.array([np.inf if v is None else 100 * v for v in w["rel_std"]])
+            rows.append({"window": w["window"], "covariance": name, "stations": w["stations"],
+                         "std_pct": pct.tolist(),
+                         "p_within_5pct": info.within_probability(pct, 5.0).tolist(),
+                         "p_first3_within_5pct": joint_within(
+                             pct, np.array(w["correlation"]), 5.0, 3),
+                         "max_abs_corr": w["max_abs_correlation"]})
+    post = ~pre
+    return {"errors_pct": errors_pct, "samples": samples, "step_latent": step,
+            "noise_MPa": noise_mpa, "names": [s.name for s in prob.specs],
+            "fd_vs_jacfwd_pre_peak": (np.abs(J[pre] - Jz[pre]).max(axis=0)
+                                      / np.abs(Jz[pre]).max(axis=0)).tolist(),
+            "realization_std_post_peak_MPa": float(np.sqrt(np.mean(
+                np.var(centre[:, post], axis=0, ddof=1)))), "bounds": rows}
 
 
 def joint_within(std: np.ndarray, corr: np.ndarray, tol: float, first: int,
@@ -158,63 +159,12 @@ def joint_within(std: np.ndarray, corr: np.ndarray, tol: float, first: int,
     return float(np.mean(np.all(np.abs(e) < tol, axis=1)))
 
 
-def information(prob, truth, point, errors_pct: list[float], samples: int, step_pct: float,
-                noise_mpa: float, workers: int = 2, seed: int = 5) -> dict:
-    """The Cramer-Rao bounds of --information at the point of `errors_pct` (see the module's
-    docstring): per window and covariance model, std (%) and P(within 5 %) per parameter."""
-    from calibration import transforms
-    from calibration.realization import RADIUS, offsets
-
-    P = len(truth)
-    z0 = point(prob, truth, errors_pct)
-    near = offsets(P, 2 * samples, RADIUS, seed)
-    pts = [z0 + d for d in near]
-    for k in range(P):
-        for sign in (1, -1):
-            e = list(errors_pct)
-            e[k] = (1 + e[k] / 100) * (1 + sign * step_pct / 100) * 100 - 100
-            zk = point(prob, truth, e)
-            pts += [zk + d for d in near[:samples]]
-    with ThreadPoolExecutor(workers) as ex:
-        ys = np.array(list(ex.map(prob.stress, pts))) / 1e6
-    centre, rest = ys[: 2 * samples], ys[2 * samples:].reshape(P, 2, samples, -1).mean(axis=2)
-    J = ((rest[:, 0] - rest[:, 1]) / (2 * step_pct / 100)).T  # (S, P) MPa per relative change
-    _, Jz = prob.stress_jacobian(z0)
-    x = np.asarray(prob.values(z0))
-    J_exact = np.asarray(Jz) / 1e6 * (x / transforms.latent_slope(prob.specs, z0))
-    meas = np.asarray(prob.target.stress)
-    pre = np.arange(meas.size) <= int(np.argmax(meas))
-    noise = noise_mpa**2 * np.eye(meas.size)
-    models = {"noise only": noise,
-              "noise + realization (shrunk 0.5)": realization_covariance(centre, noise_mpa, 0.5),
-              "noise + realization (diagonal)": realization_covariance(centre, noise_mpa, 1.0)}
-    rows = []
-    for window, mask in (("before the peak", pre), ("whole curve", np.ones_like(pre))):
-        for name, cov in models.items():
-            if window == "before the peak" and name != "noise only":
-                continue  # the realization spread before the peak is ~0.002 MPa
-            sd, corr = information_bound(J[mask], cov[np.ix_(mask, mask)])
-            off = np.abs(corr - np.eye(P)) if np.isfinite(corr).all() else np.full((P, P), 1.0)
-            rows.append({"window": window, "covariance": name, "stations": int(mask.sum()),
-                         "std_pct": (100 * sd).tolist(),
-                         "p_within_5pct": within_probability(100 * sd, 5.0).tolist(),
-                         "p_first3_within_5pct": joint_within(100 * sd, corr, 5.0, 3),
-                         "max_abs_corr": float(off.max())})
-    scale = np.abs(J_exact[pre]).max(axis=0)
-    return {"errors_pct": errors_pct, "samples": samples, "step_pct": step_pct,
-            "noise_MPa": noise_mpa, "names": [s.name for s in prob.specs],
-            "fd_vs_jacfwd_pre_peak": (np.abs(J[pre] - J_exact[pre]).max(axis=0) / scale).tolist(),
-            "realization_std_post_peak_MPa": float(np.sqrt(np.mean(
-                np.var(centre[:, ~pre], axis=0, ddof=1)))),
-            "bounds": rows}
-
-
 def _print_information(scene: str, rows: list[dict]) -> None:
     for r in rows:
         names = [n.split("_MPa")[0] for n in r["names"]]
         print(f"scene {scene}: information bound at {r['errors_pct']} (std %; P(within 5 %)); "
               f"noise {r['noise_MPa']:g} MPa, trend from the mean of {r['samples']} runs at "
-              f"+-{r['step_pct']:g} %, realization std past the peak "
+              f"+-{r['step_latent']:g} latent, realization std past the peak "
               f"{r['realization_std_post_peak_MPa']:.3f} MPa")
         print("  differences / jacfwd before the peak (max |diff| / max |jacfwd|): "
               + ", ".join(f"{n} {v:.2g}" for n, v in zip(names, r["fd_vs_jacfwd_pre_peak"],
@@ -305,8 +255,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--realization", action="append", default=[], metavar="E1,E2,E3,E4")
     ap.add_argument("--interval-check", action="append", default=[], metavar="E1,E2,E3,E4")
     ap.add_argument("--information", action="append", default=[], metavar="E1,E2,E3,E4")
-    ap.add_argument("--step-pct", type=float, default=5.0,
-                    help="with --information: the relative step of the differences (%%)")
+    ap.add_argument("--step", type=float, default=0.05,
+                    help="with --information: the latent step of the differences (0.05: ~5 %% "
+                         "of a log-scaled parameter)")
     ap.add_argument("--samples", type=int, default=8)
     ap.add_argument("--radius", type=float, default=0.002)
     ap.add_argument("--bins", default="", metavar="N,M",
@@ -320,8 +271,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--scenes {scene!r}: allowed tiny or issue (one curve)")
     if args.samples < 2 or not args.radius > 0:
         ap.error("--samples: allowed >= 2; --radius: allowed > 0 (latent units)")
-    if not 0 < args.step_pct < 50:
-        ap.error(f"--step-pct {args.step_pct}: allowed (0, 50) %")
+    if not 0 < args.step < 0.5:
+        ap.error(f"--step {args.step}: allowed (0, 0.5) latent")
     if args.quick and not (args.realization or args.interval_check or args.information):
         args.realization, args.samples = ["0,0,0,0"], 4
     if not (args.realization or args.interval_check or args.information):
@@ -344,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
                                        target_curve=target_curve)
                            for t in args.realization],
            "information": [information(prob, truth, tw._point, tw._errors(t, "--information"),
-                                       args.samples, args.step_pct, args.noise_mpa)
+                                       args.samples, args.step, args.noise_mpa)
                            for t in args.information],
            "interval_check": [interval_check(prob, truth, tw._point,
                                              tw._errors(t, "--interval-check"))

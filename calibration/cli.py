@@ -198,7 +198,16 @@ def main_calibrate(args: argparse.Namespace) -> int:
     """Run the calibration described by parsed arguments; returns the exit status (0)."""
     options.check_args(args)
 
-    from calibration import analysis, fit, interval_check, losses, plots, report, transforms
+    from calibration import (
+        analysis,
+        fit,
+        information,
+        interval_check,
+        losses,
+        plots,
+        report,
+        transforms,
+    )
     from rocksph_jax.case import config
     from rocksph_jax.io import atomic_path
 
@@ -264,6 +273,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
         from calibration import profile as profiling
 
         report.other_minima(rep, *profiling.points(prof))
+    bound = information.from_args(args, problem, best.z, starts.workers(args))
     info = analysis.analyse(problem, best.z)
     # one uncertainty everywhere: the report's (latent coordinate; NaN -> null where unbounded)
     sd = [math.nan if s is None else s for s in rep["std"]]
@@ -342,11 +352,15 @@ def main_calibrate(args: argparse.Namespace) -> int:
     result.update(loss_terms=first["loss_terms"], stations=first["stations"], run=first["run"])
     if prof is not None:
         result["profile"] = prof
+    if bound is not None:
+        result["information"] = bound
     with atomic_path(out / "fit.json") as tmp:
         tmp.write_text(json.dumps(_jsonable(result), indent=1))
     text = report.format_report(rep, x0, specs)
     if prof is not None:
         text += "\n" + "\n".join(profile_lines(prof, specs[prof["index"]].unit))
+    if bound is not None:
+        text += "\n" + "\n".join(information.format_lines(bound, specs))
     with atomic_path(out / "report.txt") as tmp:
         tmp.write_text(text + "\n", encoding="utf-8")
     files.append(out / "report.txt")

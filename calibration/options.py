@@ -72,6 +72,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "random ~0.1 %% changes of its parameters: where the stations past the "
                         "peak move by more than the noise (one realization of a crack "
                         "sequence), the report says so (default 8; 0: off)")
+    p.add_argument("--information", type=int, default=0, metavar="K",
+                   help="with --noise-mpa: after the fit, the Cramer-Rao bound of the parameters "
+                        "from this curve (its trend from the mean of K realizations at +-0.05 "
+                        "latent, the noise plus the realization spread): how well any fit "
+                        "could determine them; 2 (P + 1) K forward runs (default 0: off)")
     p.add_argument("--mode", choices=("forward", "reverse", "fd"), default="forward",
                    help="derivatives by jax.jacfwd (default), checkpointed reverse mode, or "
                         "forward differences of latent step --fd-step (fd: the slope on a "
@@ -160,6 +165,14 @@ def check_args(args: argparse.Namespace) -> None:
     if args.realization < 0 or args.realization == 1:
         raise ValueError(f"--realization = {args.realization} is out of range: allowed 0 (off) "
                          "or >= 2")
+    if args.information < 0 or args.information == 1:
+        raise ValueError(f"--information = {args.information} is out of range: allowed 0 (off) "
+                         "or >= 2")
+    if args.information and (args.noise_mpa is None or args.ensemble):
+        raise ValueError(f"--information {args.information} "
+                         + ("with --ensemble: not available (allowed: 0)" if args.ensemble else
+                            "without --noise-mpa: allowed with the measured curve's noise "
+                            "stated (--noise-mpa SIGMA)"))
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers = {args.workers} is out of range: allowed >= 1")
     if not args.spread > 0:

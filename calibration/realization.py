@@ -38,7 +38,7 @@ import numpy as np
 
 from calibration import search
 
-__all__ = ["RADIUS", "DEFAULT_SAMPLES", "ADVICE", "offsets", "spread", "mean_loss",
+__all__ = ["RADIUS", "DEFAULT_SAMPLES", "ADVICE", "stresses", "offsets", "spread", "mean_loss",
            "dominates", "record", "note"]
 
 RADIUS = 0.002  # latent norm of the offsets: ~0.1 % of each parameter of a log-scaled one
@@ -47,7 +47,7 @@ DEFAULT_SAMPLES = 8
 ADVICE = "see the realization warning: more starts will not remove this misfit"
 
 
-def _stresses(problem, z: np.ndarray) -> np.ndarray:
+def stresses(problem, z: np.ndarray) -> np.ndarray:
     """Station stress (S_total,) Pa of every curve of `problem` at z, concatenated."""
     return np.concatenate([np.asarray(p.stress(z), np.float64) for p in problem.problems])
 
@@ -66,7 +66,7 @@ def spread(problem, z, samples: int = DEFAULT_SAMPLES, radius: float = RADIUS, s
         raise ValueError(f"--realization = {samples} is out of range: allowed 0 (off) or >= 2")
     z = np.asarray(z, np.float64)
     dirs = offsets(z.size, samples, radius, seed)
-    ys = np.array(search.run_all(lambda zk: _stresses(problem, zk), list(z + dirs), workers))
+    ys = np.array(search.run_all(lambda zk: stresses(problem, zk), list(z + dirs), workers))
     meas = np.concatenate([np.asarray(p.target.stress, np.float64) for p in problem.problems])
     post = np.concatenate([np.arange(p.stations.n) > int(np.argmax(np.asarray(p.target.stress)))
                            for p in problem.problems])

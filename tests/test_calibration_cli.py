@@ -185,6 +185,37 @@ def test_cli_reports_a_fit_short_of_the_noise(tmp_path, capsys, monkeypatch):
         cli.main_calibrate(cli.parse_args([*argv, "--realization", "1"]))
 
 
+def test_cli_information_bound_in_fit_json_and_report(tmp_path, capsys):
+    """`--information 2 --noise-mpa 0.1` after a zero-iteration 2-parameter fit of the tiny
+    scene: 2 (P + 1) K = 12 runs, the bound of calibration/information.py per window in
+    fit.json and report.txt. The whole curve holds the stations up to the peak, so its bound
+    is at most theirs (a marginal carries no more information than the joint); refused
+    without --noise-mpa and for K = 1, in one line each."""
+    out = tmp_path / "fit"
+    argv = _argv(out, "--iterations", "0", "--screen", "1", "--noise-mpa", "0.1",
+                 "--no-figures", "--information", "2", fit="cohesion_MPa,softening_threshold")
+    assert cli.main_calibrate(cli.parse_args(argv)) == 0
+    res = json.loads((out / "fit.json").read_text())
+    rec = res["information"]
+    assert rec["runs"] == 12 and rec["samples"] == 2 and rec["noise_MPa"] == 0.1
+    whole, pre = rec["windows"]
+    assert (whole["window"], pre["window"]) == ("whole curve", "up to the peak")
+    assert whole["stations"] == 36 and 0 < pre["stations"] < 36
+    for k in range(2):
+        assert whole["std"][k] is not None and whole["std"][k] > 0
+        assert pre["std"][k] is None or whole["std"][k] <= pre["std"][k] * (1 + 1e-9)
+        assert whole["half_width_3sigma"][k] == pytest.approx(3 * whole["std"][k])
+    assert abs(whole["correlation"][0][1]) <= 1 + 1e-12
+    assert "information bound (Cramer-Rao" in (out / "report.txt").read_text()
+    assert "information bound: 12 forward runs" in capsys.readouterr().out
+    base = [a for a in argv if a not in ("--noise-mpa", "0.1")]
+    for extra, msg in (((), "^--information 2 without --noise-mpa"),
+                       (("--noise-mpa", "0.1", "--information", "1"),
+                        "^--information = 1 is out of range")):
+        with pytest.raises(ValueError, match=msg):
+            cli.main_calibrate(cli.parse_args([*base, *extra]))
+
+
 def test_cli_multi_start_stops_when_two_fits_agree(tmp_path, capsys):
     """`--multi-start K`: the screened start first, then perturbations of it; with
     `--noise-mpa` the restarts end when two fits reach the stated noise with chi^2 within 9

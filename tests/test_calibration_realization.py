@@ -129,23 +129,24 @@ def test_twin_points_bin_means_integrate_the_curve_per_bin():
     assert np.allclose(step, [3.0, 0.2 * 3.0 + 0.8 * 1.0], rtol=0, atol=2e-3)
 
 
-def test_twin_points_information_bound_is_the_spread_of_the_best_estimate():
-    """benchmarks/twin_points.py `--information`: for a linear model y = J theta + e with
-    correlated normal noise of covariance C, the generalised-least-squares estimate is
-    efficient, so its spread over seeded draws is the Cramer-Rao bound (J^T C^-1 J)^-1
-    (std and correlation); the normal probabilities of landing within a tolerance follow."""
+def test_information_bound_is_the_spread_of_the_best_estimate():
+    """calibration/information.py: for a linear model y = J theta + e with correlated normal
+    noise of covariance C, the generalised-least-squares estimate is efficient, so its spread
+    over seeded draws is the Cramer-Rao bound (J^T C^-1 J)^-1 (std and correlation); an
+    undetermined combination is infinite, not tiny; the normal probabilities follow (and
+    benchmarks/twin_points.py's joint one for independent errors is their product)."""
     from math import erf, sqrt
 
+    from calibration import information
     from tests._benchmarks import load
 
-    tp = load("twin_points")
     rng = np.random.default_rng(3)
     S, P = 24, 3
     J = rng.standard_normal((S, P)) * np.array([2.0, 0.5, 1.0])
     J[:, 2] += 0.9 * J[:, 1]  # correlated columns, as cohesion and the softening threshold
     runs = rng.standard_normal((40, S)) @ (0.3 * np.tril(np.ones((S, S))) / S**0.5)
-    C = tp.realization_covariance(runs, 0.1, 0.5)
-    sd, corr = tp.information_bound(J, C)
+    C = information.realization_covariance(runs, 0.1, 0.5)
+    sd, corr = information.bound(J, C)
     Ci = np.linalg.inv(C)
     gls = np.linalg.solve(J.T @ Ci @ J, J.T @ Ci)  # (P, S): the efficient linear estimate
     draws = rng.multivariate_normal(np.zeros(S), C, 20_000) @ gls.T
@@ -155,13 +156,12 @@ def test_twin_points_information_bound_is_the_spread_of_the_best_estimate():
     R = np.cov(runs, rowvar=False)
     assert np.allclose(np.diag(C), np.diag(R) + 0.01, rtol=0, atol=1e-12)
     assert np.allclose(C[0, 1], 0.5 * R[0, 1], rtol=0, atol=1e-12)
-    # an undetermined combination has an infinite bound, not a tiny one
-    sd_bad, _ = tp.information_bound(np.column_stack([J[:, 0], J[:, 0]]), C)
+    sd_bad, _ = information.bound(np.column_stack([J[:, 0], J[:, 0]]), C)
     assert np.isinf(sd_bad).all()
-    tol = 0.5 * sd[0]
-    assert tp.within_probability(np.array([sd[0]]), tol)[0] == pytest.approx(
+    assert information.within_probability(np.array([sd[0]]), 0.5 * sd[0])[0] == pytest.approx(
         erf(0.5 / sqrt(2.0)), abs=1e-12)
-    independent = tp.joint_within(np.array([1.0, 2.0]), np.eye(2), 1.5, 2)
+    assert information.within_probability(np.array([np.inf]), 1.0)[0] == 0.0
+    independent = load("twin_points").joint_within(np.array([1.0, 2.0]), np.eye(2), 1.5, 2)
     assert independent == pytest.approx(erf(1.5 / sqrt(2)) * erf(0.75 / sqrt(2)), abs=3e-3)
     with pytest.raises(ValueError, match="shrink"):
-        tp.realization_covariance(runs, 0.1, 1.5)
+        information.realization_covariance(runs, 0.1, 1.5)
