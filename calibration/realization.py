@@ -125,4 +125,4 @@ def note(misfit: dict[str, Any]) -> str:
             "rank nearby fits; more starts will not remove it. The intervals stay unbounded; "
             "the part before the "
             "peak is reproducible, and several curves fitted together (--joint) carry more "
-            "than one realization")
+            "than one realization; --information K bounds what this curve itself determines")
