@@ -41,8 +41,8 @@ runs around the point (shrunk half-way to its diagonal; and its diagonal alone),
 curve is another realization of the crack sequence. Printed per parameter: the bound's std (%)
 and the chance that an estimate with that normal error lands within 5 %, alone and for the first
 three parameters together, for the stations up to the measured peak and for all of them; and
-the differences against the forward-mode Jacobian before the peak. Finite differences of a
-noisy mean add spurious information, so the bound is if anything too small (optimistic).
+the differences against the forward-mode Jacobian before the peak. The differences' own noise
+is removed from the Fisher matrix (calibration/information.py).
 """
 
 from __future__ import annotations
@@ -119,24 +119,25 @@ def information(prob, truth, point, errors_pct: list[float], samples: int, step:
     parameter and for the first three together, and the differences against the forward-mode
     Jacobian before the peak."""
     from calibration import information as info
+    from calibration.realization import pre_peak
 
     z0 = point(prob, truth, errors_pct)
     centre, J = info.sample(prob, z0, samples, step, seed, workers)
     _, Jz = prob.stress_jacobian(z0)
     Jz = np.asarray(Jz) / 1e6
-    pre = info.pre_peak(prob)
+    pre = pre_peak(prob)
     rows = []
     for name, shrink in (("noise only", None), ("noise + realization (shrunk 0.5)", 0.5),
                          ("noise + realization (diagonal)", 1.0)):
-        for w in info.summarise(prob, z0, centre, J, noise_mpa, shrink):
+        for w in info.summarise(prob, z0, centre, J, noise_mpa, samples, step, shrink):
             if w["window"] == "up to the peak" and shrink is not None:
                 continue  # the realization spread before the peak is ~0.002 MPa
             pct = np.array([np.inf if v is None else 100 * v for v in w["rel_std"]])
             rows.append({"window": w["window"], "covariance": name, "stations": w["stations"],
-                         "std_pct": pct.tolist(),
+                         "std_pct": [float(v) if np.isfinite(v) else None for v in pct],
                          "p_within_5pct": info.within_probability(pct, 5.0).tolist(),
                          "p_first3_within_5pct": joint_within(
-                             pct, np.array(w["correlation"]), 5.0, 3),
+                             pct, np.array(w["correlation"], dtype=float), 5.0, 3),
                          "max_abs_corr": w["max_abs_correlation"]})
     post = ~pre
     return {"errors_pct": errors_pct, "samples": samples, "step_latent": step,
@@ -159,6 +160,10 @@ def joint_within(std: np.ndarray, corr: np.ndarray, tol: float, first: int,
     return float(np.mean(np.all(np.abs(e) < tol, axis=1)))
 
 
+def _fmt(v: float | None, spec: str) -> str:
+    return "-" if v is None else format(v, spec)
+
+
 def _print_information(scene: str, rows: list[dict]) -> None:
     for r in rows:
         names = [n.split("_MPa")[0] for n in r["names"]]
@@ -172,10 +177,10 @@ def _print_information(scene: str, rows: list[dict]) -> None:
         print(f"  {'window':<17}{'covariance':<34}{'st.':>4}"
               + "".join(f"{n:>24}" for n in names) + f"{'P(first 3)':>11}{'max|corr|':>10}")
         for b in r["bounds"]:
-            cells = "".join(f"{f'{sd:.3g} %; {p:.2f}':>24}" for sd, p in
+            cells = "".join(f"{_fmt(sd, '.3g') + ' %; ' + format(p, '.2f'):>24}" for sd, p in
                             zip(b["std_pct"], b["p_within_5pct"], strict=True))
             print(f"  {b['window']:<17}{b['covariance']:<34}{b['stations']:>4}{cells}"
-                  f"{b['p_first3_within_5pct']:>11.3f}{b['max_abs_corr']:>10.4f}")
+                  f"{b['p_first3_within_5pct']:>11.3f}{_fmt(b['max_abs_corr'], '.4f'):>10}")
 
 
 def interval_check(prob, truth, point, errors_pct: list[float]) -> dict:

@@ -21,8 +21,10 @@ The bound is taken for the whole curve and for the stations up to each measured 
 is ~0), converted to the parameters' units with the latent transform's slope (linearised, as
 the Laplace intervals), with the largest correlation. It is a bound at the point, not an
 interval around a fit: a fit in another minimum gets the bound of that minimum. Differences of
-a mean over K runs carry noise that adds spurious information, so the bound is, if anything, too
-small; `benchmarks/twin_points.py --information` measures it on the calibration twins.
+a mean over K runs carry noise (R / (2 K step^2) per column) that would add spurious
+information; its expectation is removed from the Fisher matrix, and a combination left with no
+positive information is reported undetermined. `benchmarks/twin_points.py --information`
+measures the bound on the calibration twins.
 """
 
 from __future__ import annotations
@@ -34,8 +36,8 @@ import numpy as np
 
 from calibration import realization, search, transforms
 
-__all__ = ["DEFAULT_STEP", "SHRINK", "realization_covariance", "bound", "within_probability",
-           "pre_peak", "sample", "summarise", "measure", "from_args",
+__all__ = ["DEFAULT_STEP", "SHRINK", "UNDETERMINED_SHARE", "realization_covariance", "fisher",
+           "bound", "within_probability", "sample", "summarise", "measure", "from_args",
            "format_lines"]
 
 DEFAULT_STEP = 0.05  # latent: ~5 % of a log-scaled parameter, above the crack events' scale
@@ -53,31 +55,51 @@ def realization_covariance(runs_mpa: np.ndarray, noise_mpa: float,
     return r + noise_mpa**2 * np.eye(r.shape[0])
 
 
-def bound(J: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def fisher(J: np.ndarray, cov: np.ndarray, j_noise_cov: np.ndarray | None = None) -> np.ndarray:
+    """J^T cov^-1 J (P, P) for stations of covariance `cov` (S, S) and sensitivity `J` (S, P).
+    `j_noise_cov` (S, S): the covariance of the noise of each column of an estimated J
+    (independent between columns, as differences of separate runs); its expectation,
+    tr(cov^-1 j_noise_cov) on the diagonal, is removed, so that the result is unbiased for the
+    J without noise (a noisy J alone adds spurious information)."""
+    L = np.linalg.cholesky(np.asarray(cov, np.float64))
+    W = np.linalg.solve(L, np.asarray(J, np.float64))
+    F = W.T @ W
+    if j_noise_cov is not None:
+        X = np.linalg.solve(L, np.linalg.solve(L, np.asarray(j_noise_cov, np.float64)).T)
+        F = F - np.trace(X) * np.eye(F.shape[0])
+    return F
+
+
+UNDETERMINED_SHARE = 0.01  # of a parameter's unit vector in combinations without information
+
+
+def bound(J: np.ndarray, cov: np.ndarray,
+          j_noise_cov: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Cramer-Rao bound of an unbiased estimate of P parameters from stations of covariance
-    `cov` (S, S) and sensitivity `J` (S, P): std (P,) and correlation (P, P) of
-    (J^T cov^-1 J)^-1 in the units of J's columns; inf (and NaN correlations) where J does
-    not determine them (singular values below 1e-12 of the largest)."""
-    J = np.asarray(J, np.float64)
-    W = np.linalg.solve(np.linalg.cholesky(np.asarray(cov, np.float64)), J)  # fisher = W^T W
-    _, s, vt = np.linalg.svd(W, full_matrices=False)
-    if s.size < J.shape[1] or s[-1] <= s[0] * 1e-12:
-        return np.full(J.shape[1], np.inf), np.full((J.shape[1],) * 2, np.nan)
-    inv = (vt.T / s**2) @ vt
-    sd = np.sqrt(np.diag(inv))
-    return sd, inv / np.outer(sd, sd)
+    `cov` (S, S) and sensitivity `J` (S, P), with `fisher`'s correction for a noisy J: std
+    (P,) and correlation (P, P) of the inverse Fisher matrix over the combinations that carry
+    information (eigenvalues above 1e-12 of the largest), in the units of J's columns. A
+    parameter with more than UNDETERMINED_SHARE of its unit vector in the other combinations
+    (a component above 0.1) is undetermined: std inf, its correlations NaN."""
+    F = fisher(J, cov, j_noise_cov)
+    P = F.shape[0]
+    lam, V = np.linalg.eigh(0.5 * (F + F.T))
+    good = lam > lam.max() * 1e-12 if lam.max() > 0 else np.zeros(P, bool)
+    inv = (V[:, good] / lam[good]) @ V[:, good].T
+    undetermined = (V[:, ~good] ** 2).sum(axis=1) > UNDETERMINED_SHARE
+    sd = np.sqrt(np.maximum(np.diag(inv), 0.0))
+    sd[undetermined | (sd == 0)] = np.inf
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = inv / np.outer(sd, sd)
+    corr[~np.isfinite(sd), :] = np.nan
+    corr[:, ~np.isfinite(sd)] = np.nan
+    return sd, corr
 
 
 def within_probability(std: np.ndarray, tol: float) -> np.ndarray:
     """P(|e| < tol) for normal errors e of zero mean and `std` (same units as tol)."""
     return np.array([(1.0 if sd == 0 else erf(tol / (sd * sqrt(2.0)))) if np.isfinite(sd)
                      else 0.0 for sd in np.atleast_1d(np.asarray(std, np.float64))])
-
-
-def pre_peak(problem) -> np.ndarray:
-    """(S_total,) True at the stations up to each curve's measured peak."""
-    return np.concatenate([np.arange(p.stations.n) <= int(np.argmax(np.asarray(p.target.stress)))
-                           for p in problem.problems])
 
 
 def sample(problem, z, samples: int, step: float = DEFAULT_STEP, seed: int = 0,
@@ -99,31 +121,35 @@ def sample(problem, z, samples: int, step: float = DEFAULT_STEP, seed: int = 0,
 
 
 def summarise(problem, z, centre_mpa: np.ndarray, J: np.ndarray, noise_mpa: float,
-              shrink: float | None = SHRINK) -> list[dict[str, Any]]:
-    """Per window (whole curve; up to the peaks) the bound of `sample`'s runs: std, 3-sigma
-    half-width and relative std of each parameter (user units), the correlation and its
-    largest entry. shrink None: the noise alone (a curve the model reproduces exactly)."""
+              samples: int, step: float, shrink: float | None = SHRINK) -> list[dict[str, Any]]:
+    """Per window (whole curve; up to the peaks) the bound of `sample`'s runs (`samples` K per
+    difference, latent `step` h): std, 3-sigma half-width and relative std of each parameter
+    (user units), the correlation and its largest entry. shrink None: the noise alone (a curve
+    the model reproduces exactly). The differences' noise, R / (2 K h^2) per column with R the
+    realization covariance of the centre runs, is removed from the Fisher matrix (`fisher`)."""
     if not noise_mpa > 0:
         raise ValueError(f"--noise-mpa = {noise_mpa} is out of range: allowed > 0 (MPa)")
     z = np.asarray(z, np.float64)
     P = z.size
     cov = (noise_mpa**2 * np.eye(J.shape[0]) if shrink is None
            else realization_covariance(centre_mpa, noise_mpa, shrink))
+    j_noise = np.atleast_2d(np.cov(centre_mpa, rowvar=False, ddof=1)) / (2.0 * samples * step**2)
     x = np.asarray(problem.values(z), np.float64)
     slope = np.asarray(transforms.latent_slope(problem.specs, z), np.float64)
-    pre = pre_peak(problem)
+    pre = realization.pre_peak(problem)
     windows = []
     for name, mask in (("whole curve", np.ones_like(pre)), ("up to the peak", pre)):
-        sd_z, corr = bound(J[mask], cov[np.ix_(mask, mask)])
+        sd_z, corr = bound(J[mask], cov[np.ix_(mask, mask)], j_noise[np.ix_(mask, mask)])
         sd = slope * sd_z
-        corr = np.nan_to_num(corr, nan=1.0)
+        off = np.abs(corr - np.eye(P))[~np.eye(P, dtype=bool)]
         windows.append({"window": name, "stations": int(mask.sum()),
                         "std": [_finite(v) for v in sd],
                         "half_width_3sigma": [_finite(3 * v) for v in sd],
                         "rel_std": [_finite(v / abs(xi)) if xi else None
                                     for v, xi in zip(sd, x, strict=True)],
-                        "correlation": corr.tolist(),
-                        "max_abs_correlation": float(np.abs(corr - np.eye(P)).max())})
+                        "correlation": [[_finite(v) for v in row] for row in corr],
+                        "max_abs_correlation": float(np.nanmax(off)) if np.isfinite(off).any()
+                        else None})
     return windows
 
 
@@ -132,13 +158,13 @@ def measure(problem, z, samples: int, noise_mpa: float, step: float = DEFAULT_ST
     """The bound at latent z of `problem` (a fit problem or a joint one): `sample`, then
     `summarise` with the realization covariance shrunk by SHRINK."""
     centre, J = sample(problem, z, samples, step, seed, workers)
-    post = ~pre_peak(problem)
+    post = ~realization.pre_peak(problem)
     return {"samples": int(samples), "step_latent": float(step), "noise_MPa": float(noise_mpa),
             "runs": 2 * (J.shape[1] + 1) * samples,
             "at": dict(zip(problem.names, np.asarray(problem.values(z)).tolist(), strict=True)),
             "realization_std_post_peak_MPa": float(np.sqrt(np.mean(np.var(
                 centre[:, post], axis=0, ddof=1)))) if post.any() else 0.0,
-            "windows": summarise(problem, z, centre, J, noise_mpa)}
+            "windows": summarise(problem, z, centre, J, noise_mpa, samples, step)}
 
 
 def _finite(v: float) -> float | None:
@@ -161,8 +187,8 @@ def format_lines(rec: dict[str, Any], specs) -> list[str]:
              f"{rec['samples']} realizations at +-{rec['step_latent']:g} latent, noise "
              f"{rec['noise_MPa']:g} MPa plus the realization spread, "
              f"{rec['realization_std_post_peak_MPa']:.3g} MPa RMS past the peak; "
-             f"{rec['runs']} runs): the least uncertainty any unbiased estimate from this curve "
-             "can have near the fit"]
+             f"{rec['runs']} runs): the least uncertainty any unbiased estimate from the measured "
+             "curve(s) can have near the fit"]
     for w in rec["windows"]:
         cells = []
         for s, hw, rel in zip(specs, w["half_width_3sigma"], w["rel_std"], strict=True):
@@ -172,6 +198,7 @@ def format_lines(rec: dict[str, Any], specs) -> list[str]:
                 pct = "" if rel is None else f" ({100 * rel:.3g} % std)"
                 unit = f" {s.unit}" if s.unit not in ("", "1") else ""
                 cells.append(f"{s.name} +-{hw:.4g}{unit}{pct}")
+        top = w["max_abs_correlation"]
         lines.append(f"  {w['window']} ({w['stations']} stations, 3 sigma): " + "; ".join(cells)
-                     + f"; largest correlation {w['max_abs_correlation']:.3f}")
+                     + ("" if top is None else f"; largest correlation {top:.3f}"))
     return lines

@@ -75,8 +75,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--information", type=int, default=0, metavar="K",
                    help="with --noise-mpa: after the fit, the Cramer-Rao bound of the parameters "
                         "from this curve (its trend from the mean of K realizations at +-0.05 "
-                        "latent, the noise plus the realization spread): how well any fit "
-                        "could determine them; 2 (P + 1) K forward runs (default 0: off)")
+                        "latent, the noise plus the realization spread): how well any unbiased "
+                        "estimate could determine them; 2 (P + 1) K forward runs (default 0: "
+                        "off)")
     p.add_argument("--mode", choices=("forward", "reverse", "fd"), default="forward",
                    help="derivatives by jax.jacfwd (default), checkpointed reverse mode, or "
                         "forward differences of latent step --fd-step (fd: the slope on a "

@@ -38,8 +38,8 @@ import numpy as np
 
 from calibration import search
 
-__all__ = ["RADIUS", "DEFAULT_SAMPLES", "ADVICE", "stresses", "offsets", "spread", "mean_loss",
-           "dominates", "record", "note"]
+__all__ = ["RADIUS", "DEFAULT_SAMPLES", "ADVICE", "stresses", "pre_peak", "offsets", "spread",
+           "mean_loss", "dominates", "record", "note"]
 
 RADIUS = 0.002  # latent norm of the offsets: ~0.1 % of each parameter of a log-scaled one
 DEFAULT_SAMPLES = 8
@@ -50,6 +50,13 @@ ADVICE = "see the realization warning: more starts will not remove this misfit"
 def stresses(problem, z: np.ndarray) -> np.ndarray:
     """Station stress (S_total,) Pa of every curve of `problem` at z, concatenated."""
     return np.concatenate([np.asarray(p.stress(z), np.float64) for p in problem.problems])
+
+
+def pre_peak(problem) -> np.ndarray:
+    """(S_total,) True at the stations up to each curve's measured peak, of every curve of
+    `problem` in order."""
+    return np.concatenate([np.arange(p.stations.n) <= int(np.argmax(np.asarray(p.target.stress)))
+                           for p in problem.problems])
 
 
 def offsets(n_params: int, samples: int, radius: float = RADIUS, seed: int = 0) -> np.ndarray:
@@ -68,8 +75,7 @@ def spread(problem, z, samples: int = DEFAULT_SAMPLES, radius: float = RADIUS, s
     dirs = offsets(z.size, samples, radius, seed)
     ys = np.array(search.run_all(lambda zk: stresses(problem, zk), list(z + dirs), workers))
     meas = np.concatenate([np.asarray(p.target.stress, np.float64) for p in problem.problems])
-    post = np.concatenate([np.arange(p.stations.n) > int(np.argmax(np.asarray(p.target.stress)))
-                           for p in problem.problems])
+    post = ~pre_peak(problem)
     sd = np.std(ys, axis=0, ddof=1) / 1e6
     return {"samples": int(samples), "radius_latent": float(radius), "seed": int(seed),
             "station_std_MPa": sd.tolist(),

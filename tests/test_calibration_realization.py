@@ -165,3 +165,32 @@ def test_information_bound_is_the_spread_of_the_best_estimate():
     assert independent == pytest.approx(erf(1.5 / sqrt(2)) * erf(0.75 / sqrt(2)), abs=3e-3)
     with pytest.raises(ValueError, match="shrink"):
         information.realization_covariance(runs, 0.1, 1.5)
+
+
+def test_information_removes_the_noise_of_an_estimated_jacobian():
+    """`information.fisher` with the columns' noise covariance: over seeded draws of a noisy
+    J (each column J_k + e_k, e_k ~ N(0, N)) the corrected J^T C^-1 J averages to the noiseless
+    one, where the plain one is biased up by tr(C^-1 N) on the diagonal; a J that is all
+    noise leaves no positive information, so `bound` reports every parameter undetermined."""
+    from calibration import information
+
+    rng = np.random.default_rng(7)
+    S, P = 20, 3
+    J = rng.standard_normal((S, P))
+    C = np.diag(rng.uniform(0.5, 2.0, S))
+    N = 0.3 * np.eye(S) + 0.1 * np.ones((S, S))
+    draws = [J + rng.multivariate_normal(np.zeros(S), N, P).T for _ in range(4000)]
+    plain = np.mean([information.fisher(Jd, C) for Jd in draws], axis=0)
+    fixed = np.mean([information.fisher(Jd, C, N) for Jd in draws], axis=0)
+    true = information.fisher(J, C)
+    bias = np.trace(np.linalg.solve(C, N))
+    assert np.allclose(np.diag(plain) - np.diag(true), bias, rtol=0.05, atol=0)
+    assert np.allclose(fixed, true, rtol=0, atol=0.05 * np.abs(np.diag(true)).max())
+    sd, corr = information.bound(rng.multivariate_normal(np.zeros(S), N, P).T, C, 4 * N)
+    assert np.isinf(sd).all() and np.isnan(corr).all()
+    # one strong column and two of noise alone: the first bounded (near its one-parameter
+    # value), the other two undetermined
+    Jm = np.column_stack([10 * J[:, 0], rng.multivariate_normal(np.zeros(S), N, 2).T])
+    sd, corr = information.bound(Jm, C, N)
+    assert np.isinf(sd[1:]).all() and np.isnan(corr[0, 1:]).all()
+    assert sd[0] == pytest.approx(1 / np.sqrt(information.fisher(Jm[:, :1], C, N)[0, 0]), rel=0.1)
