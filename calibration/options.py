@@ -129,6 +129,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, help="output folder (default calibrations/<case>)")
 
 
+def _count(option: str, k: int) -> None:
+    """A sample count K: 0 (off) or >= 2 (a spread needs two runs)."""
+    if k < 0 or k == 1:
+        raise ValueError(f"{option} = {k} is out of range: allowed 0 (off) or >= 2")
+
+
 def check_args(args: argparse.Namespace) -> None:
     """One-line ValueError naming the first option out of its allowed range."""
     if args.iterations < 0:
@@ -151,9 +157,7 @@ def check_args(args: argparse.Namespace) -> None:
     if args.search_dtype != "case" and args.search == 0:
         raise ValueError(f"--search-dtype {args.search_dtype} without --search: allowed only "
                          "with --search G > 0")
-    if args.search_realizations < 0 or args.search_realizations == 1:
-        raise ValueError(f"--search-realizations = {args.search_realizations} is out of range: "
-                         "allowed 0 (off) or >= 2")
+    _count("--search-realizations", args.search_realizations)
     if args.search_realizations and args.search == 0:
         raise ValueError(f"--search-realizations {args.search_realizations} without --search: "
                          "allowed only with --search G > 0")
@@ -163,12 +167,8 @@ def check_args(args: argparse.Namespace) -> None:
     if args.search_dtype != "case" and args.ensemble:
         raise ValueError(f"--search-dtype {args.search_dtype} with --ensemble: not available "
                          "(allowed: case)")
-    if args.realization < 0 or args.realization == 1:
-        raise ValueError(f"--realization = {args.realization} is out of range: allowed 0 (off) "
-                         "or >= 2")
-    if args.information < 0 or args.information == 1:
-        raise ValueError(f"--information = {args.information} is out of range: allowed 0 (off) "
-                         "or >= 2")
+    _count("--realization", args.realization)
+    _count("--information", args.information)
     if args.information and (args.noise_mpa is None or args.ensemble):
         raise ValueError(f"--information {args.information} "
                          + ("with --ensemble: not available (allowed: 0)" if args.ensemble else
