@@ -139,13 +139,11 @@ def information(prob, truth, point, errors_pct: list[float], samples: int, step:
                          "p_first3_within_5pct": joint_within(
                              pct, np.array(w["correlation"], dtype=float), 5.0, 3),
                          "max_abs_corr": w["max_abs_correlation"]})
-    post = ~pre
     return {"errors_pct": errors_pct, "samples": samples, "step_latent": step,
             "noise_MPa": noise_mpa, "names": [s.name for s in prob.specs],
             "fd_vs_jacfwd_pre_peak": (np.abs(J[pre] - Jz[pre]).max(axis=0)
                                       / np.abs(Jz[pre]).max(axis=0)).tolist(),
-            "realization_std_post_peak_MPa": float(np.sqrt(np.mean(
-                np.var(centre[:, post], axis=0, ddof=1)))), "bounds": rows}
+            "realization_std_post_peak_MPa": info.post_peak_std(prob, centre), "bounds": rows}
 
 
 def joint_within(std: np.ndarray, corr: np.ndarray, tol: float, first: int,
