@@ -119,7 +119,7 @@ def information(prob, truth, point, errors_pct: list[float], samples: int, step:
     parameter and for the first three together, and the differences against the forward-mode
     Jacobian before the peak."""
     from calibration import information as info
-    from calibration.realization import pre_peak
+    from calibration.realization import post_peak_std, pre_peak
 
     z0 = point(prob, truth, errors_pct)
     centre, J = info.sample(prob, z0, samples, step, seed, workers)
@@ -143,7 +143,7 @@ def information(prob, truth, point, errors_pct: list[float], samples: int, step:
             "noise_MPa": noise_mpa, "names": [s.name for s in prob.specs],
             "fd_vs_jacfwd_pre_peak": (np.abs(J[pre] - Jz[pre]).max(axis=0)
                                       / np.abs(Jz[pre]).max(axis=0)).tolist(),
-            "realization_std_post_peak_MPa": info.post_peak_std(prob, centre), "bounds": rows}
+            "realization_std_post_peak_MPa": post_peak_std(prob, centre), "bounds": rows}
 
 
 def joint_within(std: np.ndarray, corr: np.ndarray, tol: float, first: int,

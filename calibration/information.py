@@ -37,8 +37,8 @@ import numpy as np
 from calibration import realization, search, transforms
 
 __all__ = ["DEFAULT_STEP", "SHRINK", "UNDETERMINED_SHARE", "realization_covariance", "fisher",
-           "bound", "within_probability", "sample", "summarise", "measure", "post_peak_std",
-           "from_args", "format_lines"]
+           "bound", "within_probability", "sample", "summarise", "measure", "from_args",
+           "format_lines"]
 
 DEFAULT_STEP = 0.05  # latent: ~5 % of a log-scaled parameter, above the crack events' scale
 SHRINK = 0.5  # weight of the diagonal in the realization covariance
@@ -161,17 +161,8 @@ def measure(problem, z, samples: int, noise_mpa: float, step: float = DEFAULT_ST
     return {"samples": int(samples), "step_latent": float(step), "noise_MPa": float(noise_mpa),
             "runs": 2 * (J.shape[1] + 1) * samples,
             "at": dict(zip(problem.names, np.asarray(problem.values(z)).tolist(), strict=True)),
-            "realization_std_post_peak_MPa": post_peak_std(problem, centre),
+            "realization_std_post_peak_MPa": realization.post_peak_std(problem, centre),
             "windows": summarise(problem, z, centre, J, noise_mpa, samples, step)}
-
-
-def post_peak_std(problem, centre_mpa: np.ndarray) -> float:
-    """RMS over the stations past each measured peak of the std (ddof 1, MPa) of `sample`'s
-    centre runs (2K, S); 0 where no station lies past a peak."""
-    post = ~realization.pre_peak(problem)
-    if not post.any():
-        return 0.0
-    return float(np.sqrt(np.mean(np.var(np.asarray(centre_mpa)[:, post], axis=0, ddof=1))))
 
 
 def _finite(v: float) -> float | None:

@@ -38,8 +38,8 @@ import numpy as np
 
 from calibration import search
 
-__all__ = ["RADIUS", "DEFAULT_SAMPLES", "ADVICE", "stresses", "pre_peak", "offsets", "spread",
-           "mean_loss", "dominates", "record", "note"]
+__all__ = ["RADIUS", "DEFAULT_SAMPLES", "ADVICE", "stresses", "pre_peak", "post_peak_std",
+           "offsets", "spread", "mean_loss", "dominates", "record", "note"]
 
 RADIUS = 0.002  # latent norm of the offsets: ~0.1 % of each parameter of a log-scaled one
 DEFAULT_SAMPLES = 8
@@ -57,6 +57,15 @@ def pre_peak(problem) -> np.ndarray:
     `problem` in order."""
     return np.concatenate([np.arange(p.stations.n) <= int(np.argmax(np.asarray(p.target.stress)))
                            for p in problem.problems])
+
+
+def post_peak_std(problem, runs_mpa: np.ndarray) -> float:
+    """RMS over the stations past each measured peak of the std (ddof 1, MPa) of the runs'
+    station stress `runs_mpa` (K, S_total); 0 where no station lies past a peak."""
+    post = ~pre_peak(problem)
+    if not post.any():
+        return 0.0
+    return float(np.sqrt(np.mean(np.var(np.asarray(runs_mpa)[:, post], axis=0, ddof=1))))
 
 
 def offsets(n_params: int, samples: int, radius: float = RADIUS, seed: int = 0) -> np.ndarray:
@@ -80,7 +89,7 @@ def spread(problem, z, samples: int = DEFAULT_SAMPLES, radius: float = RADIUS, s
     return {"samples": int(samples), "radius_latent": float(radius), "seed": int(seed),
             "station_std_MPa": sd.tolist(),
             "std_pre_peak_MPa": float(np.sqrt(np.mean(sd[~post] ** 2))) if (~post).any() else 0.0,
-            "std_post_peak_MPa": float(np.sqrt(np.mean(sd[post] ** 2))) if post.any() else 0.0,
+            "std_post_peak_MPa": post_peak_std(problem, ys / 1e6),
             "std_max_MPa": float(sd.max()),
             "rms_misfit_samples_MPa": (np.sqrt(np.mean((ys - meas) ** 2, axis=1)) / 1e6).tolist()}
 
