@@ -37,8 +37,8 @@ import numpy as np
 from calibration import realization, search, transforms
 
 __all__ = ["DEFAULT_STEP", "SHRINK", "UNDETERMINED_SHARE", "realization_covariance", "fisher",
-           "bound", "within_probability", "sample", "summarise", "measure", "from_args",
-           "format_lines"]
+           "bound", "within_probability", "run_count", "sample", "summarise", "measure",
+           "from_args", "format_lines"]
 
 DEFAULT_STEP = 0.05  # latent: ~5 % of a log-scaled parameter, above the crack events' scale
 SHRINK = 0.5  # weight of the diagonal in the realization covariance
@@ -102,6 +102,11 @@ def within_probability(std: np.ndarray, tol: float) -> np.ndarray:
                      else 0.0 for sd in np.atleast_1d(np.asarray(std, np.float64))])
 
 
+def run_count(n_params: int, samples: int) -> int:
+    """Forward runs of `sample`: 2K around the point and K at each of the 2P differences."""
+    return 2 * (n_params + 1) * samples
+
+
 def sample(problem, z, samples: int, step: float = DEFAULT_STEP, seed: int = 0,
            workers: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """The runs of the bound at latent z: (2 `samples` realizations' station stress (2K, S)
@@ -159,7 +164,7 @@ def measure(problem, z, samples: int, noise_mpa: float, step: float = DEFAULT_ST
     `summarise` with the realization covariance shrunk by SHRINK."""
     centre, J = sample(problem, z, samples, step, seed, workers)
     return {"samples": int(samples), "step_latent": float(step), "noise_MPa": float(noise_mpa),
-            "runs": 2 * (J.shape[1] + 1) * samples,
+            "runs": run_count(J.shape[1], samples),
             "at": dict(zip(problem.names, np.asarray(problem.values(z)).tolist(), strict=True)),
             "realization_std_post_peak_MPa": realization.post_peak_std(problem, centre),
             "windows": summarise(problem, z, centre, J, noise_mpa, samples, step)}
@@ -174,7 +179,7 @@ def from_args(args, problem, z, workers: int) -> dict[str, Any] | None:
     when off."""
     if not args.information:
         return None
-    print(f"information bound: {2 * (len(problem.names) + 1) * args.information} forward runs")
+    print(f"information bound: {run_count(len(problem.names), args.information)} forward runs")
     return measure(problem, z, args.information, args.noise_mpa, seed=args.seed,
                    workers=workers)
 
