@@ -75,21 +75,29 @@ def default_workers() -> int:
 
 
 def run_all(fn: Callable[[np.ndarray], Any], zs: Sequence[np.ndarray],
-            workers: int = 1) -> list[Any]:
+            workers: int = 1, first_alone: bool = False) -> list[Any]:
     """`[fn(z) for z in zs]`, `workers` at a time on threads (same values, same order; `fn`
-    must be safe to call from threads, as a jitted JAX function is)."""
+    must be safe to call from threads, as a jitted JAX function is). `first_alone`: where
+    `fn`'s programs may not be compiled yet, `fn(zs[0])` runs first on the calling thread,
+    so that they compile once, there, and the threads only execute them (otherwise every
+    thread compiles the same program at once: a core's time lost, and XLA's compiler run
+    concurrently on threads with their own stacks)."""
     if workers < 1:
         raise ValueError(f"workers = {workers} is out of range: allowed >= 1")
     if workers == 1 or len(zs) < 2:
         return [fn(z) for z in zs]
-    with ThreadPoolExecutor(max_workers=min(workers, len(zs))) as pool:
-        return list(pool.map(fn, zs))
+    head = [fn(zs[0])] if first_alone else []
+    rest = zs[len(head):]
+    if len(rest) < 2:
+        return head + [fn(z) for z in rest]
+    with ThreadPoolExecutor(max_workers=min(workers, len(rest))) as pool:
+        return head + list(pool.map(fn, rest))
 
 
 def evaluate(loss: Callable[[np.ndarray], float], zs: Sequence[np.ndarray],
-             workers: int = 1) -> list[float]:
+             workers: int = 1, first_alone: bool = False) -> list[float]:
     """`[float(loss(z)) for z in zs]`, `workers` at a time on threads (`run_all`)."""
-    return [float(v) for v in run_all(loss, zs, workers)]
+    return [float(v) for v in run_all(loss, zs, workers, first_alone)]
 
 
 def _ranked(values: list[float]) -> list[float]:
@@ -142,12 +150,13 @@ def cma_search(loss: Callable[[np.ndarray], float], z0: np.ndarray, *, sigma: fl
     if resume and state_file is not None and os.path.exists(state_file):
         with open(state_file, "rb") as fh:
             st = pickle.load(fh)
+        resumed = True
         saved = st.get("objective", "loss")
         if saved != objective:
             raise ValueError(f"--resume: the saved search ({state_file}) minimised {saved}, "
                              f"this one {objective}: allowed only with the same objective")
     else:
-        first = float(loss(z0))
+        first, resumed = float(loss(z0)), False
         st = {"es": cmaes.CMA(mean=z0.copy(), sigma=sigma, population_size=pop, seed=seed),
               "best_z": z0, "best_loss": first if math.isfinite(first) else math.inf,
               "evaluations": 1, "generation": 0, "objective": objective,
@@ -163,7 +172,10 @@ def cma_search(loss: Callable[[np.ndarray], float], z0: np.ndarray, *, sigma: fl
         # resumed search draw the samples the uninterrupted one would
         es.reseed_rng(seed * 1_000_003 + st["generation"])
         zs = [np.asarray(es.ask(), np.float64) for _ in range(es.population_size)]
-        values = evaluate(loss, zs, workers)
+        # a fresh search compiled its programs on the start's run; a resumed one compiles
+        # them on its first generation's first sample
+        values = evaluate(loss, zs, workers, first_alone=resumed)
+        resumed = False
         for z, value in zip(zs, values, strict=True):
             st["evaluations"] += 1
             st["points"].append(z)

@@ -115,7 +115,8 @@ def _screened(args, problem, z0) -> np.ndarray:
     from calibration import fit, search
 
     cands = fit.random_starts(z0, args.screen, args.spread, args.seed + 1000)
-    losses = search.evaluate(lambda c: _loss(problem, c), cands, workers(args))
+    losses = search.evaluate(lambda c: _loss(problem, c), cands, workers(args),
+                             first_alone=True)  # the screen's first run compiles the fit's curves
     print("screened starts: loss " + ", ".join(f"{v:.4g}" for v in losses)
           + f"; fitting from start {int(np.argmin(losses))}")
     return cands[int(np.argmin(losses))]

@@ -86,6 +86,33 @@ def test_workers_run_samples_at_once_with_the_same_result():
     assert search.evaluate(rugged, list(one.points[:5]), workers=2) == list(one.losses[:5])
 
 
+def test_first_alone_runs_the_first_point_on_the_calling_thread_before_the_others(tmp_path):
+    """`first_alone`: the first point (whose run compiles the programs) runs on the calling
+    thread and ends before any other starts; the rest still run at once, same values. A
+    resumed search (no start evaluated) does that with its first generation's first sample."""
+    main, log, lock = threading.get_ident(), [], threading.Lock()
+
+    def traced(z):
+        with lock:
+            log.append(("start", threading.get_ident()))
+        value = rugged(z)
+        with lock:
+            log.append(("end", threading.get_ident()))
+        return value
+
+    zs = [np.full(2, 0.1 * k) for k in range(5)]
+    assert search.run_all(traced, zs, workers=2, first_alone=True) == [rugged(z) for z in zs]
+    assert log[:2] == [("start", main), ("end", main)]
+    assert all(ident != main for _, ident in log[2:])
+    f = tmp_path / "search_state.pkl"
+    search.cma_search(rugged, np.array([0.3, -0.2]), generations=2, seed=3, state_file=f)
+    log.clear()
+    search.cma_search(traced, np.array([0.3, -0.2]), generations=4, seed=3, state_file=f,
+                      resume=True, workers=2)
+    assert log[:2] == [("start", main), ("end", main)]  # the resumed generation's first sample
+    assert sum(ident == main for _, ident in log) == 2  # then threads only
+
+
 @pytest.mark.parametrize("kw, field", [({"generations": -1}, "generations"),
                                        ({"sigma": 0.0}, "sigma"),
                                        ({"population": 1}, "population"),
