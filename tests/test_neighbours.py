@@ -93,6 +93,66 @@ def test_needs_rebuild_at_half_skin():
     assert bool(neighbours.needs_rebuild(nl, u.at[2, 0].set(0.26e-3), 0.5e-3))
 
 
+def _squeezed_lattice(c=0.105, n=15, dx=1e-3):
+    """A lattice squeezed vertically by c: within 2.7 dx each inner particle then has the 20
+    lattice neighbours of 2.6 dx plus 6 at ~2.685 dx ((+-2, +-2) and (0, +-3)), in the skin."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    X0 = np.stack([(i.ravel() + 0.5) * dx, (j.ravel() + 0.5) * dx], -1)
+    u = np.stack([np.zeros(n * n), -c * X0[:, 1]], -1)
+    return jnp.asarray(X0), jnp.asarray(u)
+
+
+def test_a_crowded_row_thins_the_shell_before_it_overflows():
+    """Support 2.6 dx, list radius 2.7 dx, K 20 < 26 candidates: the table keeps the shell of
+    half the skin (every row fits there), holds exactly the pairs within it (so every pair
+    within the support), records the thinner skin, and is rebuilt at half of it; K 16 (fewer
+    than the support holds) overflows with the full-radius count; K 28 keeps the full skin."""
+    dx, support, cutoff = 1e-3, 2.6e-3, 2.7e-3
+    X0, u = _squeezed_lattice()
+    pos = np.asarray(X0 + u)
+    grid = _grid(cutoff, 32, 0.016, 0.016)
+    thin = neighbours.build(X0, u, cutoff, 20, grid, support_m=support)
+    assert not bool(thin.overflow) and int(thin.max_count) == 20
+    assert float(thin.skin_m) == pytest.approx(0.05 * dx, rel=1e-12)
+    assert _as_sets(thin) == neighbours.brute_force(pos, support + 0.05 * dx)
+    assert all(a >= b for a, b in zip(_as_sets(thin), neighbours.brute_force(pos, support),
+                                      strict=True))
+    step = jnp.zeros_like(u).at[7, 0].set(0.03 * dx)  # past half the thin skin, not the full
+    assert bool(neighbours.needs_rebuild(thin, u + step, cutoff - support))
+    full = neighbours.build(X0, u, cutoff, 28, grid, support_m=support)
+    assert float(full.skin_m) == pytest.approx(0.1 * dx, rel=1e-12) and int(full.max_count) == 26
+    assert _as_sets(full) == neighbours.brute_force(pos, cutoff)
+    assert not bool(neighbours.needs_rebuild(full, u + step, cutoff - support))
+    over = neighbours.build(X0, u, cutoff, 16, grid, support_m=support)
+    assert bool(over.overflow) and int(over.max_count) == 26  # what a full-skin table needs
+
+
+def test_a_thinned_table_is_a_speed_setting_only():
+    """K 20, the lattice count within the list radius 2.7 dx, on a specimen squeezed
+    sideways by 10.5 % (stress free; 26 candidates per inner row, as in the lattice above):
+    its rows are thinned to half the skin and rebuilt sooner; K 28 never thins. The two runs
+    agree to round-off: the shell decides when the table is rebuilt, not what is summed.
+    Default physics on the flawed 20 x 40 mm specimen at dx 2 mm, float64, fast platen."""
+    s = _sph.setup(None, "specimen.width_mm=20", "specimen.height_mm=40", "specimen.dx_mm=2",
+                   "flaws.0.length_mm=6", "flaws.0.centre_mm=[10.0,20.0]",
+                   "loading.platen_speed_m_s=2.0", 'numerics.dtype="float64"')
+    sim = jax.jit(integrate.simulate, static_argnums=(0, 3))
+    runs = {}
+    for k in (20, 28):
+        model = s.model.replace(neighbour_capacity=k)
+        st = integrate.initial_state(model, s.params, s.particles.X0, s.particles.edge_weight)
+        x = st.X0[:, 0] - 0.5 * model.width_m
+        st = st.replace(u=st.u.at[:, 0].set(-0.105 * x))
+        st = st.replace(nbrs=integrate.rebuild_neighbours(model, st.X0, st.u))
+        if k == 20:
+            assert float(st.nbrs.skin_m) == pytest.approx(0.5 * model.skin_m, rel=1e-9)
+        runs[k] = sim(model, s.params, st, 800)
+    (thin, _), (wide, _) = runs[20], runs[28]
+    assert not bool(thin.nbrs.overflow) and not bool(wide.nbrs.overflow)
+    assert int(thin.nbrs.n_builds) > int(wide.nbrs.n_builds) >= 2
+    _scales.assert_runs_close(runs[20], runs[28], s, rtol=1e-10)
+
+
 def test_the_skin_is_a_speed_setting_only():
     """A thinner skin and the smaller table it allows (`numerics.skin_over_dx` 0.1, K 24, the
     defaults) give the run of the earlier skin (0.3, K 32) to round-off: the list radius only
@@ -113,3 +173,19 @@ def test_the_skin_is_a_speed_setting_only():
     assert not bool(thin.nbrs.overflow) and not bool(thick.nbrs.overflow)
     assert int(thin.nbrs.n_builds) > int(thick.nbrs.n_builds) >= 2
     _scales.assert_runs_close(runs[0.1], runs[0.3], s, rtol=1e-10)
+
+
+def test_a_restart_written_before_the_table_recorded_its_skin_still_loads():
+    """Run files from before `NeighbourList.skin_m` lack `nbrs_skin_m`: the template's table
+    (built at the full skin) supplies it; any other missing leaf is still refused."""
+    from rocksph_jax.run import records
+
+    s = _sph.setup(None, "specimen.dx_mm=2")
+    st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
+    arrays = records.restart_arrays(st)
+    old = {k: v for k, v in arrays.items() if k != "nbrs_skin_m"}
+    back = records.state_from_arrays(st, old)
+    assert float(back.nbrs.skin_m) == float(st.nbrs.skin_m)
+    np.testing.assert_array_equal(np.asarray(back.nbrs.idx), arrays["nbrs_idx"])
+    with pytest.raises(ValueError, match="restart data lacks 'nbrs_u_ref'"):
+        records.state_from_arrays(st, {k: v for k, v in old.items() if k != "nbrs_u_ref"})

@@ -258,7 +258,8 @@ DEFAULTS: dict[str, dict[str, Key]] = {
         ),
         "skin_over_dx": Key(
             0.1, "dx", "Neighbour-list skin: list radius 2h + skin, rebuilt when a particle has "
-            "moved skin / 2 (a speed setting: no pair within 2h is ever missed).",
+            "moved skin / 2; a build whose rows do not fit the table keeps half or a quarter "
+            "of it and rebuilds sooner (a speed setting: no pair within 2h is ever missed).",
             lo=0.0, lo_open=True, hi=2.0, model="skin_over_dx",
         ),
         "av_alpha": Key(1.0, "1", "Monaghan artificial viscosity alpha (~1).", lo=0.0,

@@ -95,6 +95,10 @@ def _leaf_name(path) -> str:
     return "_".join(str(getattr(p, "name", getattr(p, "key", p))) for p in path)
 
 
+# leaves added to the state after run files existed: an older restart takes the template's
+_LATER_LEAVES = ("flaw_log_draw", "nbrs_skin_m")
+
+
 def restart_arrays(state: State) -> dict[str, np.ndarray]:
     """Flatten a state to named numpy arrays (for the run file's /restart group)."""
     leaves, _ = jax.tree_util.tree_flatten_with_path(state)
@@ -107,8 +111,8 @@ def state_from_arrays(template: State, arrays: Mapping[str, np.ndarray]) -> Stat
     new = []
     for path, leaf in leaves:
         name = _leaf_name(path)
-        if name not in arrays and name == "flaw_log_draw":  # run files before the flaw draws
-            new.append(leaf)  # the template's draws: those of the case's seed
+        if name not in arrays and name in _LATER_LEAVES:  # run files written before them
+            new.append(leaf)  # the template's: the case's seed's draws; the full skin
             continue
         if name not in arrays:
             raise ValueError(f"restart data lacks '{name}'")

@@ -72,7 +72,8 @@ def cell_grid(model: Model) -> neighbours.CellGrid:
 
 def rebuild_neighbours(model: Model, X0, u, previous=None) -> neighbours.NeighbourList:
     return neighbours.build(
-        X0, u, model.cutoff_m, model.neighbour_capacity, cell_grid(model), previous
+        X0, u, model.cutoff_m, model.neighbour_capacity, cell_grid(model), previous,
+        support_m=2.0 * model.h_m,
     )
 
 

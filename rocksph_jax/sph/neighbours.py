@@ -9,6 +9,15 @@ Never a silently dropped neighbour: if a cell holds more than `cell_capacity` pa
 particle has more than K neighbours, `overflow` is set (sticky: it stays set until the host
 rebuilds with larger capacities) and `max_count` / `max_cell_count` tell the host what is needed.
 Padded slots hold the particle's own index with `mask = False`.
+
+A thinner shell where a few rows crowd (`support_m`): the list radius is the kernel support
+plus a skin, and the skin only decides how long the table stays valid (a rebuild once some
+particle has moved half of it), never which pairs within the support are summed. When some
+row has more than K candidates within the full radius, the build tries the shell at half and
+a quarter of the skin and keeps the widest one within which every row fits K; the table
+records that skin (`skin_m`), so it is rebuilt sooner instead of every row growing for the
+few crushed particles past a peak. Only when the row does not fit at a quarter skin is it an
+overflow.
 """
 
 from __future__ import annotations
@@ -51,7 +60,9 @@ class NeighbourList:
     """Dense neighbour table. idx, mask: (N, K); u_ref: (N, 2) displacement at the last build (m).
 
     overflow: () bool, sticky. max_count: () int32, the largest neighbour count found by any
-    build. max_cell_count: () int32, the fullest cell seen. n_builds: () int32.
+    build (within the shell it kept; within the full radius where none fitted). max_cell_count:
+    () int32, the fullest cell seen. n_builds: () int32. skin_m: () float (m), the shell
+    beyond the support this table holds every pair of (inf: the caller's skin applies).
     """
 
     idx: jax.Array
@@ -61,6 +72,7 @@ class NeighbourList:
     max_count: jax.Array
     max_cell_count: jax.Array
     n_builds: jax.Array
+    skin_m: jax.Array
 
     @property
     def capacity(self) -> int:
@@ -87,8 +99,11 @@ def build(
     capacity: int,
     grid: CellGrid,
     previous: NeighbourList | None = None,
+    support_m: float | None = None,
 ) -> NeighbourList:
-    """Build the (N, capacity) table for positions X0 + u (both (N, 2), m)."""
+    """Build the (N, capacity) table for positions X0 + u (both (N, 2), m). `support_m`
+    (m, < cutoff): the kernel support, which enables the thinner shell of the module
+    docstring; None keeps every pair within `cutoff_m` or overflows."""
     n = X0.shape[0]
     C = grid.cell_capacity
     pos = X0 + u
@@ -112,9 +127,8 @@ def build(
     valid = valid.reshape(n, 9 * C)
     rows = jnp.arange(n, dtype=jnp.int32)
     d2 = _pair_d2(X0, u, rows[:, None], cand)
-    valid = valid & (cand != rows[:, None]) & (d2 < cutoff_m * cutoff_m)
-
-    n_found = jnp.sum(valid, axis=1)
+    valid = valid & (cand != rows[:, None])
+    valid, n_found, skin = _widest_fitting_shell(valid, d2, cutoff_m, support_m, capacity)
     # compaction: the j-th valid candidate of a row goes to slot j (slot K is a discard bin);
     # a cumsum + scatter is ~8x faster on CPU than top_k / argsort over the candidate rows
     slot_of = jnp.cumsum(valid, axis=1, dtype=jnp.int32) - 1
@@ -134,13 +148,35 @@ def build(
         n_builds = previous.n_builds + 1
     else:
         n_builds = jnp.array(1, jnp.int32)
-    return NeighbourList(idx, mask, u, overflow, max_count, max_cell, n_builds)
+    return NeighbourList(idx, mask, u, overflow, max_count, max_cell, n_builds, skin)
+
+
+SHELLS = (1.0, 0.5, 0.25)  # the fractions of the skin a build tries, widest first
+
+
+def _widest_fitting_shell(valid, d2, cutoff_m: float, support_m: float | None, capacity: int):
+    """(valid within the kept radius (N, M), count per row (N,), skin kept ()): the widest
+    shell of `SHELLS` within which every row fits `capacity`, else the full radius."""
+    if support_m is None:
+        valid = valid & (d2 < cutoff_m * cutoff_m)
+        return valid, jnp.sum(valid, axis=1), jnp.asarray(jnp.inf, d2.dtype)
+    if not 0.0 < support_m < cutoff_m:
+        raise ValueError(f"support_m = {support_m} is out of range: allowed (0, cutoff_m)")
+    skins = (cutoff_m - support_m) * jnp.asarray(SHELLS, d2.dtype)  # (S,)
+    radius2 = (support_m + skins) ** 2
+    inside = valid[None] & (d2[None] < radius2[:, None, None])  # (S, N, M)
+    counts = jnp.sum(inside, axis=2)  # (S, N)
+    fits = jnp.max(counts, axis=1) <= capacity
+    k = jnp.where(jnp.any(fits), jnp.argmax(fits), 0)
+    return inside[k], counts[k], skins[k]
 
 
 def needs_rebuild(nbrs: NeighbourList, u: jax.Array, skin_m: float) -> jax.Array:
-    """True when some particle moved more than skin/2 since the last build."""
+    """True when some particle moved more than half the skin since the last build: `skin_m`,
+    or the thinner one the table was built with (`NeighbourList.skin_m`)."""
     d = u - nbrs.u_ref
-    return jnp.max(jnp.sum(d * d, axis=1)) > (0.5 * skin_m) ** 2
+    half = 0.5 * jnp.minimum(skin_m, nbrs.skin_m)
+    return jnp.max(jnp.sum(d * d, axis=1)) > half * half
 
 
 def brute_force(positions, cutoff_m: float) -> list[set[int]]:
