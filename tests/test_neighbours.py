@@ -113,14 +113,14 @@ def test_a_crowded_row_thins_the_shell_before_it_overflows():
     grid = _grid(cutoff, 32, 0.016, 0.016)
     thin = neighbours.build(X0, u, cutoff, 20, grid, support_m=support)
     assert not bool(thin.overflow) and int(thin.max_count) == 20
-    assert float(thin.skin_m) == pytest.approx(0.05 * dx, rel=1e-12)
+    assert float(thin.skin_fraction) == 0.5
     assert _as_sets(thin) == neighbours.brute_force(pos, support + 0.05 * dx)
     assert all(a >= b for a, b in zip(_as_sets(thin), neighbours.brute_force(pos, support),
                                       strict=True))
     step = jnp.zeros_like(u).at[7, 0].set(0.03 * dx)  # past half the thin skin, not the full
     assert bool(neighbours.needs_rebuild(thin, u + step, cutoff - support))
     full = neighbours.build(X0, u, cutoff, 28, grid, support_m=support)
-    assert float(full.skin_m) == pytest.approx(0.1 * dx, rel=1e-12) and int(full.max_count) == 26
+    assert float(full.skin_fraction) == 1.0 and int(full.max_count) == 26
     assert _as_sets(full) == neighbours.brute_force(pos, cutoff)
     assert not bool(neighbours.needs_rebuild(full, u + step, cutoff - support))
     over = neighbours.build(X0, u, cutoff, 16, grid, support_m=support)
@@ -145,7 +145,7 @@ def test_a_thinned_table_is_a_speed_setting_only():
         st = st.replace(u=st.u.at[:, 0].set(-0.105 * x))
         st = st.replace(nbrs=integrate.rebuild_neighbours(model, st.X0, st.u))
         if k == 20:
-            assert float(st.nbrs.skin_m) == pytest.approx(0.5 * model.skin_m, rel=1e-9)
+            assert float(st.nbrs.skin_fraction) == 0.5
         runs[k] = sim(model, s.params, st, 800)
     (thin, _), (wide, _) = runs[20], runs[28]
     assert not bool(thin.nbrs.overflow) and not bool(wide.nbrs.overflow)
@@ -176,16 +176,17 @@ def test_the_skin_is_a_speed_setting_only():
 
 
 def test_a_restart_written_before_the_table_recorded_its_skin_still_loads():
-    """Run files from before `NeighbourList.skin_m` lack `nbrs_skin_m`: the template's table
-    (built at the full skin) supplies it; any other missing leaf is still refused."""
+    """Run files from before `NeighbourList.skin_fraction` lack `nbrs_skin_fraction`: the
+    template's table (built at the full skin) supplies it; any other missing leaf is still
+    refused."""
     from rocksph_jax.run import records
 
     s = _sph.setup(None, "specimen.dx_mm=2")
     st = integrate.initial_state(s.model, s.params, s.particles.X0, s.particles.edge_weight)
     arrays = records.restart_arrays(st)
-    old = {k: v for k, v in arrays.items() if k != "nbrs_skin_m"}
+    old = {k: v for k, v in arrays.items() if k != "nbrs_skin_fraction"}
     back = records.state_from_arrays(st, old)
-    assert float(back.nbrs.skin_m) == float(st.nbrs.skin_m)
+    assert float(back.nbrs.skin_fraction) == float(st.nbrs.skin_fraction) == 1.0
     np.testing.assert_array_equal(np.asarray(back.nbrs.idx), arrays["nbrs_idx"])
     with pytest.raises(ValueError, match="restart data lacks 'nbrs_u_ref'"):
         records.state_from_arrays(st, {k: v for k, v in old.items() if k != "nbrs_u_ref"})

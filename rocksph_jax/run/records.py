@@ -96,7 +96,7 @@ def _leaf_name(path) -> str:
 
 
 # leaves added to the state after run files existed: an older restart takes the template's
-_LATER_LEAVES = ("flaw_log_draw", "nbrs_skin_m")
+_LATER_LEAVES = ("flaw_log_draw", "nbrs_skin_fraction")
 
 
 def restart_arrays(state: State) -> dict[str, np.ndarray]:

@@ -15,9 +15,9 @@ plus a skin, and the skin only decides how long the table stays valid (a rebuild
 particle has moved half of it), never which pairs within the support are summed. When some
 row has more than K candidates within the full radius, the build tries the shell at half and
 a quarter of the skin and keeps the widest one within which every row fits K; the table
-records that skin (`skin_m`), so it is rebuilt sooner instead of every row growing for the
-few crushed particles past a peak. Only when the row does not fit at a quarter skin is it an
-overflow.
+records that fraction (`skin_fraction`), so it is rebuilt sooner instead of every row
+growing for the few crushed particles past a peak. Only when the row does not fit at a
+quarter skin is it an overflow.
 """
 
 from __future__ import annotations
@@ -61,8 +61,8 @@ class NeighbourList:
 
     overflow: () bool, sticky. max_count: () int32, the largest neighbour count found by any
     build (within the shell it kept; within the full radius where none fitted). max_cell_count:
-    () int32, the fullest cell seen. n_builds: () int32. skin_m: () float (m), the shell
-    beyond the support this table holds every pair of (inf: the caller's skin applies).
+    () int32, the fullest cell seen. n_builds: () int32. skin_fraction: () float, the part of
+    the skin beyond the support that this table holds every pair of (1, 0.5 or 0.25).
     """
 
     idx: jax.Array
@@ -72,7 +72,7 @@ class NeighbourList:
     max_count: jax.Array
     max_cell_count: jax.Array
     n_builds: jax.Array
-    skin_m: jax.Array
+    skin_fraction: jax.Array
 
     @property
     def capacity(self) -> int:
@@ -128,7 +128,7 @@ def build(
     rows = jnp.arange(n, dtype=jnp.int32)
     d2 = _pair_d2(X0, u, rows[:, None], cand)
     valid = valid & (cand != rows[:, None])
-    valid, n_found, skin = _widest_fitting_shell(valid, d2, cutoff_m, support_m, capacity)
+    valid, n_found, fraction = _widest_fitting_shell(valid, d2, cutoff_m, support_m, capacity)
     # compaction: the j-th valid candidate of a row goes to slot j (slot K is a discard bin);
     # a cumsum + scatter is ~8x faster on CPU than top_k / argsort over the candidate rows
     slot_of = jnp.cumsum(valid, axis=1, dtype=jnp.int32) - 1
@@ -148,35 +148,38 @@ def build(
         n_builds = previous.n_builds + 1
     else:
         n_builds = jnp.array(1, jnp.int32)
-    return NeighbourList(idx, mask, u, overflow, max_count, max_cell, n_builds, skin)
+    return NeighbourList(idx, mask, u, overflow, max_count, max_cell, n_builds, fraction)
 
 
-SHELLS = (1.0, 0.5, 0.25)  # the fractions of the skin a build tries, widest first
+# the fractions of the skin a build tries, widest first; powers of 2, so that the rebuild
+# threshold (half the skin, squared) scales exactly and the full skin's is the caller's own
+SHELLS = (1.0, 0.5, 0.25)
 
 
 def _widest_fitting_shell(valid, d2, cutoff_m: float, support_m: float | None, capacity: int):
-    """(valid within the kept radius (N, M), count per row (N,), skin kept ()): the widest
-    shell of `SHELLS` within which every row fits `capacity`, else the full radius."""
+    """(valid within the kept radius (N, M), count per row (N,), fraction of the skin kept
+    ()): the widest shell of `SHELLS` within which every row fits `capacity`, else the full
+    radius. The full radius is `cutoff_m` itself: a build that fits there is the plain one."""
+    one = jnp.ones((), d2.dtype)
     if support_m is None:
         valid = valid & (d2 < cutoff_m * cutoff_m)
-        return valid, jnp.sum(valid, axis=1), jnp.asarray(jnp.inf, d2.dtype)
+        return valid, jnp.sum(valid, axis=1), one
     if not 0.0 < support_m < cutoff_m:
         raise ValueError(f"support_m = {support_m} is out of range: allowed (0, cutoff_m)")
-    skins = (cutoff_m - support_m) * jnp.asarray(SHELLS, d2.dtype)  # (S,)
-    radius2 = (support_m + skins) ** 2
-    inside = valid[None] & (d2[None] < radius2[:, None, None])  # (S, N, M)
+    skin = cutoff_m - support_m
+    radius2 = [cutoff_m * cutoff_m] + [(support_m + f * skin) ** 2 for f in SHELLS[1:]]
+    inside = valid[None] & (d2[None] < jnp.asarray(radius2, d2.dtype)[:, None, None])  # (S,N,M)
     counts = jnp.sum(inside, axis=2)  # (S, N)
     fits = jnp.max(counts, axis=1) <= capacity
     k = jnp.where(jnp.any(fits), jnp.argmax(fits), 0)
-    return inside[k], counts[k], skins[k]
+    return inside[k], counts[k], jnp.asarray(SHELLS, d2.dtype)[k]
 
 
 def needs_rebuild(nbrs: NeighbourList, u: jax.Array, skin_m: float) -> jax.Array:
-    """True when some particle moved more than half the skin since the last build: `skin_m`,
-    or the thinner one the table was built with (`NeighbourList.skin_m`)."""
+    """True when some particle moved more than half the skin since the last build: half of
+    `skin_m` times the fraction of it the table was built with (`skin_fraction`)."""
     d = u - nbrs.u_ref
-    half = 0.5 * jnp.minimum(skin_m, nbrs.skin_m)
-    return jnp.max(jnp.sum(d * d, axis=1)) > half * half
+    return jnp.max(jnp.sum(d * d, axis=1)) > (0.5 * skin_m) ** 2 * nbrs.skin_fraction ** 2
 
 
 def brute_force(positions, cutoff_m: float) -> list[set[int]]:
