@@ -249,6 +249,9 @@ def _print_check(scene: str, rows: list[dict]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from calibration import information as info
+    from calibration import realization
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", default="issue", help="one scene: tiny or issue")
     ap.add_argument("--work", default="/tmp/rocksph_calibration_benchmark")
@@ -258,11 +261,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--realization", action="append", default=[], metavar="E1,E2,E3,E4")
     ap.add_argument("--interval-check", action="append", default=[], metavar="E1,E2,E3,E4")
     ap.add_argument("--information", action="append", default=[], metavar="E1,E2,E3,E4")
-    ap.add_argument("--step", type=float, default=0.05,
-                    help="with --information: the latent step of the differences (0.05: ~5 %% "
-                         "of a log-scaled parameter)")
-    ap.add_argument("--samples", type=int, default=8)
-    ap.add_argument("--radius", type=float, default=0.002)
+    ap.add_argument("--step", type=float, default=info.DEFAULT_STEP,
+                    help="with --information: the latent step of the differences (default "
+                         f"{info.DEFAULT_STEP:g}: ~5 %% of a log-scaled parameter)")
+    ap.add_argument("--samples", type=int, default=realization.DEFAULT_SAMPLES)
+    ap.add_argument("--radius", type=float, default=realization.RADIUS)
     ap.add_argument("--bins", default="", metavar="N,M",
                     help="with --realization: also score each run by its curve's means over N "
                          "strain bins")

@@ -42,6 +42,7 @@ __all__ = ["DEFAULT_STEP", "SHRINK", "UNDETERMINED_SHARE", "realization_covarian
 
 DEFAULT_STEP = 0.05  # latent: ~5 % of a log-scaled parameter, above the crack events' scale
 SHRINK = 0.5  # weight of the diagonal in the realization covariance
+UNDETERMINED_SHARE = 0.01  # of a parameter's unit vector in combinations without information
 
 
 def realization_covariance(runs_mpa: np.ndarray, noise_mpa: float,
@@ -68,9 +69,6 @@ def fisher(J: np.ndarray, cov: np.ndarray, j_noise_cov: np.ndarray | None = None
         X = np.linalg.solve(L, np.linalg.solve(L, np.asarray(j_noise_cov, np.float64)).T)
         F = F - np.trace(X) * np.eye(F.shape[0])
     return F
-
-
-UNDETERMINED_SHARE = 0.01  # of a parameter's unit vector in combinations without information
 
 
 def bound(J: np.ndarray, cov: np.ndarray,
