@@ -135,6 +135,33 @@ def test_a_study_point_writes_the_same_run_file_as_a_single_run(tmp_path, monkey
     assert strip(d / "stress_strain.csv") == strip(single / "stress_strain.csv")
 
 
+def test_saving_every_chunk_appends_and_ends_with_the_file_of_one_write(tmp_path, monkeypatch,
+                                                                         setups):
+    """A run saved after every chunk (save_every_s 0: the first save writes run.h5 whole, the
+    later ones replace the curve and restart data and append the new snapshots) ends with the
+    same file as a run written once at the end."""
+    import rocksph_jax.io as rio
+
+    calls: list[str] = []
+    for name in ("write_run", "update_run"):
+        real = getattr(rio, name)
+        monkeypatch.setattr(rio, name,
+                            lambda *a, _r=real, _n=name, **k: (calls.append(_n), _r(*a, **k))[1])
+    setup = setups[0]
+    pipeline.run_case(setup, tmp_path / "every", progress=False, snapshots=3, figures=False,
+                      save_every_s=0.0)
+    n_chunks = -(-setup.n_steps // setup.chunk_steps)
+    assert calls[0] == "write_run" and calls.count("write_run") == 1
+    assert calls.count("update_run") == n_chunks  # one per later chunk, and the final save
+    pipeline.run_case(setup, tmp_path / "once", progress=False, snapshots=3, figures=False,
+                      save_every_s=1e9)
+    a, b = _h5_tree(tmp_path / "every" / "run.h5"), _h5_tree(tmp_path / "once" / "run.h5")
+    assert sorted(a) == sorted(b)
+    assert sum(k.startswith("snapshots/") for k in a) > 3  # the 3 snapshots, field by field
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
 def test_a_stopped_study_point_restarts_to_the_uninterrupted_curve(tmp_path, monkeypatch):
     s = _point_study(snapshots=2)
     point = s.points[0]

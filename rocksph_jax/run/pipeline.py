@@ -3,8 +3,9 @@
 `run_case(setup, out_dir)` writes, in `out_dir`:
 
 * `case.toml` the fully resolved case (every default filled in), before anything runs;
-* `run.h5` config, parameters, curve, snapshots, restart state, provenance; rewritten
-  atomically every `save_interval()` seconds (30 s, `$ROCKSPH_SAVE_EVERY_S`, or the
+* `run.h5` config, parameters, curve, snapshots, restart state, provenance; saved
+  atomically (the first time whole, then the curve and restart replaced and the new snapshots
+  appended) every `save_interval()` seconds (30 s, `$ROCKSPH_SAVE_EVERY_S`, or the
   `save_every_s` argument; 0 = every chunk), on a guard failure (the last good state) and on
   SIGINT / SIGTERM (the last completed chunk), so a failed or interrupted run leaves a valid
   file that `resume_run` continues; `stress_strain.csv` is written with it in the last two cases;
@@ -90,16 +91,23 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
     snap_every = None if snaps <= 0 else max(every, (setup.n_steps // snaps) // every * every)
     # `done` = (records, model, state, snapshots) of the last completed chunk, replaced by ONE
     # assignment, so a signal between two statements never pairs a curve with another state.
-    collected = {"done": ((), setup.model, state, tuple(prior_snaps)), "saved": time.time()}
+    # "in_file": the snapshots this process has written to run.h5 (None: not written yet), so
+    # a later save appends only the new ones.
+    collected = {"done": ((), setup.model, state, tuple(prior_snaps)), "saved": time.time(),
+                 "in_file": None}
 
     def curve_so_far(model, recs):
         parts = [prior_curve] if prior_curve is not None else []
         return records.concat_curves(parts + [records.record_to_curve(model, r) for r in recs])
 
     def save(recs, model, st, snapshots, csv=False):
+        snapshots = tuple(snapshots)
+        known = collected["in_file"]
+        same = known is not None and len(known) <= len(snapshots) and all(
+            a is b for a, b in zip(known, snapshots[:len(known)], strict=True))
         records.write_run_files(out_dir, meta, curve_so_far(model, recs), snapshots, model, st,
-                                csv=csv)
-        collected["saved"] = time.time()
+                                csv=csv, written=len(known) if same else None)
+        collected["saved"], collected["in_file"] = time.time(), snapshots
 
     def on_chunk(model, st, rec):
         recs, _, _, snapshots = collected["done"]
@@ -132,7 +140,7 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
             snapshots = list(collected["done"][3])
             if not snapshots or snapshots[-1]["step"] != int(out.state.step):
                 snapshots.append(records.snapshot_of(out.state, setup.params))
-            records.write_run_files(out_dir, meta, curve, snapshots, out.model, out.state)
+            save(collected["done"][0], out.model, out.state, snapshots, csv=True)
         except (Interrupted, KeyboardInterrupt) as err:
             signals.defer_signals()
             save(*collected["done"], csv=True)

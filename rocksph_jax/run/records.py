@@ -170,14 +170,27 @@ def write_case(out_dir: str | Path, case: Mapping[str, Any]) -> Path:
 
 def write_run_files(out_dir: str | Path, meta: Mapping[str, Any], curve: Mapping[str, Any],
                     snapshots: Sequence[Mapping[str, Any]], model: Model, state: State, *,
-                    csv: bool = True, case: bool = False) -> list[Path]:
+                    csv: bool = True, case: bool = False, written: int | None = None) -> list[Path]:
     """Write a run's `run.h5` (with its restart data) and, with `csv`, `stress_strain.csv`;
-    with `case`, `case.toml` first. Every file atomically; returns the paths written."""
+    with `case`, `case.toml` first. Every file atomically; returns the paths written.
+
+    `written` (an int): run.h5 already holds this run with `snapshots[:written]` (an earlier
+    call of the same run); only the curve and the restart data are replaced and the later
+    snapshots appended (`io.update_run`), so a long run's periodic saves do not re-compress
+    every snapshot each time. The file is the same as a whole write's."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = [write_case(out, meta["case"])] if case else []
-    files.append(io.write_run(out / "run.h5", meta, curve, list(snapshots),
-                              restart_data(model, state)))
+    if written is not None and not 0 <= written <= len(snapshots):
+        raise ValueError(f"written = {written} is out of range: allowed 0 to "
+                         f"{len(snapshots)} (the snapshots given)")
+    if written is not None:
+        files.append(io.update_run(out / "run.h5", curve=curve,
+                                   snapshots=list(snapshots[written:]),
+                                   restart=restart_data(model, state)))
+    else:
+        files.append(io.write_run(out / "run.h5", meta, curve, list(snapshots),
+                                  restart_data(model, state)))
     if csv:
         files.append(io.write_curve_csv(out / "stress_strain.csv", curve, meta))
         files.append(write_summary(out / "summary.json", curve, snapshots))
