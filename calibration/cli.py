@@ -7,6 +7,10 @@ values come from the case (or `--start NAME=VALUE`, user units). The run is the 
 `loading.final_strain` set to the end of the measured curve (or `--final-strain`). A hard-switch
 case (model.sharpness = 0) is calibrated with the smooth model `--sharpness` (default 30).
 
+By default a fit is a global search (35 generations of 16 CMA-ES samples, one float32 forward
+run each, `--search`, calibration/search.py) and then Levenberg-Marquardt from its best point
+with the Jacobian by forward differences (`--mode fd`); `--search 0` fits from 4 screened starts.
+
 The stations cover the whole curve (`--window full`, default) or end, with the run, shortly
 after the curve's main drop (`--window auto`, calibration/parts.py). `--joint
 'CASE.toml;CURVE.csv;SECTION.KEY=VALUE'` adds curves that share the fitted parameters (another

@@ -9,12 +9,16 @@ import math
 from calibration import ensemble_cli
 
 __all__ = ["DEFAULT_SHARPNESS", "DEFAULT_ITERATIONS", "DEFAULT_SCREEN", "DEFAULT_SEARCH",
-           "add_arguments", "check_args", "command_line", "parse_joint", "bounded", "loss_weights"]
+           "DEFAULT_SEARCH_POPULATION", "add_arguments", "resolve_defaults", "check_args",
+           "command_line", "parse_joint", "bounded", "loss_weights"]
 
 DEFAULT_SHARPNESS = 30.0
 DEFAULT_ITERATIONS = 20
 DEFAULT_SCREEN = 4
-DEFAULT_SEARCH = 0
+# the global first stage by default (docs/calibration.md, "Benchmark"): 35 generations of 16,
+# float32 runs, then LM on forward differences; measured on the ~800-particle twin
+DEFAULT_SEARCH = 35
+DEFAULT_SEARCH_POPULATION = 16
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -41,28 +45,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="lm (Levenberg-Marquardt on the curve Jacobian, default), adam (Optax) "
                         "or lbfgs (optax.lbfgs direction, Armijo backtracking)")
     p.add_argument("--screen", type=int, default=DEFAULT_SCREEN, metavar="K",
-                   help=f"screen K starts (the given one and K-1 random latent perturbations "
-                        f"of --spread) by one forward run each; fit from the best "
-                        f"({DEFAULT_SCREEN}; 1: no screening)")
-    p.add_argument("--search", type=int, default=DEFAULT_SEARCH, metavar="G",
+                   help=f"with --search 0: screen K starts (the given one and K-1 random "
+                        f"latent perturbations of --spread) by one forward run each; fit from "
+                        f"the best ({DEFAULT_SCREEN}; 1: no screening)")
+    p.add_argument("--search", type=int, default=None, metavar="G",
                    help=f"global first stage: G generations of CMA-ES (derivative-free, one "
                         f"forward run per sample, initial spread --spread) from the start; the "
-                        f"fit starts from its best point and --screen is not used "
-                        f"({DEFAULT_SEARCH}: none)")
+                        f"fit starts from its best point and --screen is not used (default "
+                        f"{DEFAULT_SEARCH}, 0 with --ensemble; 0: none)")
     p.add_argument("--search-population", type=int, default=None, metavar="N",
-                   help="CMA-ES samples per generation (default 4 + 3 ln P: 8 for 4 "
-                        "parameters)")
+                   help=f"CMA-ES samples per generation (default {DEFAULT_SEARCH_POPULATION})")
     p.add_argument("--search-realizations", type=int, default=0, metavar="K",
                    help="with --search: each sample's loss is that of the mean curve over K "
                         "runs at the same K random ~0.1 %% changes of its parameters (K times "
                         "the runs): past a flawed specimen's main drop one run is one "
                         "realization of a crack sequence and cannot rank nearby points, the "
                         "mean can (default 0: one run per sample)")
-    p.add_argument("--search-dtype", choices=("case", "float32"), default="case",
-                   help="precision of the search's forward runs: the case's (default) or "
-                        "float32 (~1.35x faster on 2 CPU cores; its losses agree with float64 "
-                        "to ~1 %% of the loss away from the minimum); the fit and the report "
-                        "always run in the case's precision")
+    p.add_argument("--search-dtype", choices=("case", "float32"), default=None,
+                   help="precision of the search's forward runs: float32 (default with a "
+                        "search; ~1.35x faster on 2 CPU cores; its losses agree with float64 "
+                        "to ~1 %% of the loss away from the minimum) or the case's (default "
+                        "with --ensemble); the fit and the report always run in the case's "
+                        "precision")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="forward runs at once (threads) in the search and the screening "
                         "(default: the CPU cores available on the CPU backend, 1 on a GPU); "
@@ -78,10 +82,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "latent, the noise plus the realization spread): how well any unbiased "
                         "estimate could determine them; 2 (P + 1) K forward runs (default 0: "
                         "off)")
-    p.add_argument("--mode", choices=("forward", "reverse", "fd"), default="forward",
-                   help="derivatives by jax.jacfwd (default), checkpointed reverse mode, or "
-                        "forward differences of latent step --fd-step (fd: the slope on a "
-                        "fit step's scale where crack events make the exact derivative huge)")
+    p.add_argument("--mode", choices=("forward", "reverse", "fd"), default=None,
+                   help="derivatives by forward differences of latent step --fd-step (default; "
+                        "the slope on a fit step's scale where crack events make the exact "
+                        "derivative huge, P + 1 forward runs), jax.jacfwd (forward; default "
+                        "with --ensemble) or checkpointed reverse mode")
     p.add_argument("--fd-step", type=float, default=0.02,
                    help="latent step of --mode fd (0.02 ~ 2 %% of a log-scaled parameter)")
     p.add_argument("--learning-rate", type=float, default=0.05,
@@ -135,8 +140,26 @@ def _count(option: str, k: int) -> None:
         raise ValueError(f"{option} = {k} is out of range: allowed 0 (off) or >= 2")
 
 
+def resolve_defaults(args: argparse.Namespace) -> None:
+    """Write the defaults that depend on other options into `args` (so that fit.json's command
+    line names them): --search DEFAULT_SEARCH (0 with --ensemble, whose every evaluation is N
+    runs), --search-population DEFAULT_SEARCH_POPULATION, --search-dtype float32 with a search
+    (case without one or with --ensemble), --mode fd (forward with --ensemble)."""
+    ensemble = bool(getattr(args, "ensemble", 0))
+    if args.search is None:
+        args.search = 0 if ensemble else DEFAULT_SEARCH
+    if args.search_population is None and args.search:
+        args.search_population = DEFAULT_SEARCH_POPULATION
+    if args.search_dtype is None:
+        args.search_dtype = "float32" if args.search and not ensemble else "case"
+    if args.mode is None:
+        args.mode = "forward" if ensemble else "fd"
+
+
 def check_args(args: argparse.Namespace) -> None:
-    """One-line ValueError naming the first option out of its allowed range."""
+    """One-line ValueError naming the first option out of its allowed range (after
+    `resolve_defaults`, which it calls)."""
+    resolve_defaults(args)
     if args.iterations < 0:
         raise ValueError(f"--iterations = {args.iterations} is out of range: allowed >= 0")
     if args.stations < 4:

@@ -227,7 +227,33 @@ def other_minima(rep: dict[str, Any], values: np.ndarray, losses: np.ndarray) ->
             "interval is not determined")
         unbound(rep, i, "another minimum")
         flagged.append(i)
+    _partners(rep, flagged)
     return flagged
+
+
+# The Grady-Kipp pair: from one loading rate a curve can have two minima in (strength, m) with
+# the same fit (docs/calibration.md: the tiny twin's m +71 % / tensile strength +7.2 % and the
+# truth, delta chi^2 0.2); where one of them has another minimum, the other's interval is
+# that of one basin and need not hold at the other, which no evaluated point may have reached.
+TENSILE_PARTNERS = {"weibull_m": ("tensile_strength_MPa", "weibull_log10_k"),
+                    "tensile_strength_MPa": ("weibull_m",), "weibull_log10_k": ("weibull_m",)}
+
+
+def _partners(rep: dict[str, Any], flagged: list[int]) -> None:
+    """Unbound (in place, with a warning) the Grady-Kipp partners of a parameter flagged for
+    another minimum (`TENSILE_PARTNERS`); appended to `flagged`."""
+    names = list(rep["names"])
+    for i in list(flagged):
+        for other in TENSILE_PARTNERS.get(names[i], ()):
+            j = names.index(other) if other in names else None
+            if j is None or rep["interval"][j] is None:
+                continue
+            rep["warnings"].append(
+                f"{other}: {names[i]} has another minimum that fits as well, and from one "
+                f"curve the Grady-Kipp pair can fit it with another {other}; its interval "
+                "(of this minimum only) is not determined")
+            unbound(rep, j, "another minimum of its Grady-Kipp partner")
+            flagged.append(j)
 
 
 def format_report(rep: dict[str, Any], start: np.ndarray, specs) -> str:

@@ -37,8 +37,16 @@ __all__ = ["SearchResult", "cma_search", "default_population", "default_workers"
 class SearchResult:
     """Outcome of a search: best latent point `z` (P,) and its `loss`, evaluation count,
     generations run, why it ended (`message`), per generation the best loss so far, the
-    generation's median loss and the RMS latent spread of its samples; and every evaluated
-    point (`points` (E, P) latent, `losses` (E,)): where else the loss is low."""
+    generation's median loss and the RMS latent spread of its samples; every evaluated
+    point (`points` (E, P) latent, `losses` (E,)): where else the loss is low; and `mean`
+    (P,), the centre of the final sampling distribution (CMA-ES's estimate of the minimiser,
+    a weighted mean of each generation's better samples).
+
+    On a noisy loss the two differ: `z` is the lowest of hundreds of noisy values, so it is
+    drawn towards points whose one run happened to fit well (past a flawed specimen's peak, a
+    lucky crack sequence); `mean` averages over the samples. Which lands nearer the truth was
+    measured on the ~800-particle twin (docs/calibration.md): neither consistently; the fit
+    starts from `z`, and fit.json records both."""
 
     z: np.ndarray
     loss: float
@@ -48,12 +56,13 @@ class SearchResult:
     history: dict[str, list[float]]
     points: np.ndarray
     losses: np.ndarray
+    mean: np.ndarray
 
     def as_dict(self) -> dict[str, Any]:
         return {"z": self.z.tolist(), "loss": self.loss, "evaluations": self.evaluations,
                 "generations": self.generations, "message": self.message,
                 "history": self.history, "points": self.points.tolist(),
-                "losses": self.losses.tolist()}
+                "losses": self.losses.tolist(), "mean": self.mean.tolist()}
 
 
 def default_population(n_params: int) -> int:
@@ -198,4 +207,5 @@ def cma_search(loss: Callable[[np.ndarray], float], z0: np.ndarray, *, sigma: fl
     return SearchResult(np.asarray(st["best_z"]), float(st["best_loss"]), st["evaluations"],
                         st["generation"], st["message"],
                         {k: list(v) for k, v in st["history"].items()},
-                        np.stack(st["points"]), np.asarray(st["losses"], np.float64))
+                        np.stack(st["points"]), np.asarray(st["losses"], np.float64),
+                        np.array(es.mean, np.float64))

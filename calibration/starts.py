@@ -76,8 +76,9 @@ def _search(args, problem, z0, out: Path, k: int) -> tuple[np.ndarray, dict]:
           f"{runs} {dtype} runs ({n_workers} at once): {what} "
           f"{res.history['best_loss'][0]:.4e} -> {res.loss:.4e}; fitting from its best point")
     values = dict(zip(names, problem.values(res.z).tolist(), strict=True))
-    return res.z, {**res.as_dict(), "population": pop, "values": values, "dtype": dtype,
-                   "workers": n_workers, "realizations": k_real, "runs": runs}
+    mean = dict(zip(names, problem.values(res.mean).tolist(), strict=True))
+    return res.z, {**res.as_dict(), "population": pop, "values": values, "mean_values": mean,
+                   "dtype": dtype, "workers": n_workers, "realizations": k_real, "runs": runs}
 
 
 def _objective(realizations: int) -> str:
@@ -162,3 +163,4 @@ def _report_unused(done: int, planned: int) -> None:
     if done < planned:
         print(f"multi-start: fit {done} confirms the best fit (both reach the stated noise, "
               f"chi^2 within 9); {planned - done} start(s) not needed")
+

@@ -18,10 +18,44 @@ CURVE = DATA / "synthetic_45deg_curve.csv"
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
+# the tests below exercise one piece each on a fit from the given start: no global search, the
+# jacfwd Jacobian (an `extra` --search / --mode after these overrides them)
+PIECE = ("--search", "0", "--mode", "forward")
+
+
 def _argv(out: Path, *extra: str, fit: str = ",".join(make_synthetic.TRUTH)) -> list[str]:
     sets = [a for s in make_synthetic.TINY_SETS for a in ("--set", s)]
     return [str(make_synthetic.EXAMPLE), "--curve", str(CURVE), "--fit", fit,
-            "--stations", "36", "--out", str(out), *sets, *extra]
+            "--stations", "36", "--out", str(out), *sets, *PIECE, *extra]
+
+
+def test_defaults_search_first_then_lm_on_forward_differences():
+    """Without options a fit is the global search (35 generations of 16, float32 runs) and LM on
+    forward differences; with --ensemble (N runs per evaluation) no search and jacfwd; every
+    option given explicitly is kept, and the explicit command line names the resolved values."""
+    from calibration import options
+
+    args = cli.parse_args(_argv(Path("x"))[:-len(PIECE)])
+    options.check_args(args)
+    assert (args.search, args.search_population, args.search_dtype, args.mode) == (
+        options.DEFAULT_SEARCH, options.DEFAULT_SEARCH_POPULATION, "float32", "fd")
+    assert (options.DEFAULT_SEARCH, options.DEFAULT_SEARCH_POPULATION) == (35, 16)
+    cmd = options.command_line(args)
+    for opt, val in (("--search", "35"), ("--search-population", "16"),
+                     ("--search-dtype", "float32"), ("--mode", "fd")):
+        assert cmd[cmd.index(opt) + 1] == val
+    ens = cli.parse_args([*_argv(Path("x"))[:-len(PIECE)], "--ensemble", "2"])
+    options.check_args(ens)
+    assert (ens.search, ens.search_population, ens.search_dtype, ens.mode) == (
+        0, None, "case", "forward")
+    given = cli.parse_args(_argv(Path("x"), "--search", "3", "--search-population", "6",
+                                 "--search-dtype", "case", "--mode", "reverse"))
+    options.check_args(given)
+    assert (given.search, given.search_population, given.search_dtype, given.mode) == (
+        3, 6, "case", "reverse")
+    none = cli.parse_args(_argv(Path("x")))
+    options.check_args(none)
+    assert (none.search, none.search_population, none.search_dtype) == (0, None, "case")
 
 
 def test_synthetic_curve_is_labelled_synthetic():
@@ -96,7 +130,7 @@ def test_run_curve_round_trips_through_calibrate(tmp_path, capsys):
     out = tmp_path / "fit"
     assert rocksph_cli.main(["calibrate", str(make_synthetic.EXAMPLE), "--curve", str(curve),
                              "--fit", "cohesion_MPa", "--iterations", "1", "--no-figures",
-                             "--out", str(out), *sets]) == 0
+                             "--out", str(out), *sets, *PIECE]) == 0
     res = json.loads((out / "fit.json").read_text())
     assert res["parameters"]["cohesion_MPa"] == pytest.approx(15.0, rel=1e-3)
     assert res["loss_terms"]["nrmse"] < 1e-3
@@ -336,7 +370,7 @@ def test_cli_search_stage_records_and_resumes(tmp_path, capsys):
     fit.json records the search, a rerun with --resume draws nothing new."""
     out = tmp_path / "fit"
     base = ("--iterations", "0", "--search", "2", "--search-population", "4", "--no-figures",
-            "--start", "cohesion_MPa=12", "--workers", "3")
+            "--start", "cohesion_MPa=12", "--workers", "3", "--search-dtype", "case")
     assert cli.main_calibrate(cli.parse_args(_argv(out, *base))) == 0
     res = json.loads((out / "fit.json").read_text())
     printed = capsys.readouterr().out
@@ -381,7 +415,7 @@ def test_cli_search_over_realizations_counts_its_runs_and_refuses_a_mixed_resume
     resume of that search with one run per sample is refused (the losses would not compare)."""
     out = tmp_path / "fit"
     base = ("--iterations", "0", "--search", "1", "--search-population", "2", "--no-figures",
-            "--start", "cohesion_MPa=12")
+            "--start", "cohesion_MPa=12", "--search-dtype", "case")
     argv = _argv(out, *base, "--search-realizations", "2")
     assert cli.main_calibrate(cli.parse_args(argv)) == 0
     s = json.loads((out / "fit.json").read_text())["search"]

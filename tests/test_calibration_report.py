@@ -144,3 +144,25 @@ def test_another_point_that_fits_as_well_unbounds_the_parameter():
     assert near == [0] and rep["interval"][0] is None and "another minimum" in rep["flags"][0]
     assert rep["interval"][1] is not None
     assert any("reaches beyond the Laplace interval" in w for w in rep["warnings"])
+
+
+def test_another_minimum_of_m_unbounds_its_grady_kipp_partner_only():
+    """The same linear model in (cohesion, tensile strength, m): a point that fits as well
+    outside m's interval only flags m and its partner, the tensile strength (from one curve
+    the pair can have a second minimum with another strength that no point reached); cohesion
+    keeps its interval."""
+    specs = transforms.specs(["cohesion_MPa", "tensile_strength_MPa", "weibull_m"])
+    rng = np.random.default_rng(4)
+    A = rng.standard_normal((40, 3)) * [1.0, 0.5, 0.3]
+    b = A @ np.array([2.7, 2.5, 2.2]) + 0.01 * rng.standard_normal(40)
+    z_min = np.linalg.lstsq(A, b, rcond=None)[0]
+    rep = report.uncertainty(specs, z_min, A @ z_min - b, A)
+    far = transforms.from_latent_np(specs, z_min) * [1.0, 1.0, 1.7]  # outside m's interval
+    ivs = list(rep["interval"])
+    assert far[2] > ivs[2][1] and all(ivs[i][0] <= far[i] <= ivs[i][1] for i in (0, 1))
+    flagged = report.other_minima(rep, far[None], np.array([rep["chi2"]]))
+    assert flagged == [2, 1]
+    assert rep["interval"][0] == ivs[0] and rep["interval"][1] is None
+    assert "another minimum of its Grady-Kipp partner" in rep["flags"][1]
+    assert any(w.startswith("tensile_strength_MPa: weibull_m has another minimum")
+               for w in rep["warnings"])
