@@ -181,8 +181,8 @@ def run_scene(scene: str, n_starts: int, work: Path, extra: list[str],
             probe = work / scene / "truth"
             rocksph_cli.main(["calibrate", str(make_synthetic.EXAMPLE), "--curve",
                               str(target / "stress_strain.csv"), "--fit", ",".join(NAMES),
-                              "--iterations", "0", "--screen", "1", "--no-figures",
-                              "--out", str(probe), *_sets_argv(sets)])
+                              "--iterations", "0", "--screen", "1", "--search", "0",
+                              "--no-figures", "--out", str(probe), *_sets_argv(sets)])
             truth = json.loads((probe / "fit.json").read_text())["start"]
         starts = [a for n, fi in zip(NAMES, f, strict=True) if n in names
                   for a in ("--start", f"{n}={float(truth[n] * fi)!r}")]
