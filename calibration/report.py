@@ -249,9 +249,9 @@ def _partners(rep: dict[str, Any], flagged: list[int]) -> None:
             if j is None or rep["interval"][j] is None:
                 continue
             rep["warnings"].append(
-                f"{other}: {names[i]} has another minimum that fits as well, and from one "
-                f"curve the Grady-Kipp pair can fit it with another {other}; its interval "
-                "(of this minimum only) is not determined")
+                f"{other}: {names[i]} has another minimum that fits as well, and the "
+                f"Grady-Kipp pair can fit it with another {other} (from one curve, two such "
+                "minima are common); its interval (of this minimum only) is not determined")
             unbound(rep, j, "another minimum of its Grady-Kipp partner")
             flagged.append(j)
 

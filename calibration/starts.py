@@ -163,4 +163,3 @@ def _report_unused(done: int, planned: int) -> None:
     if done < planned:
         print(f"multi-start: fit {done} confirms the best fit (both reach the stated noise, "
               f"chi^2 within 9); {planned - done} start(s) not needed")
-
