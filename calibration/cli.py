@@ -8,8 +8,9 @@ values come from the case (or `--start NAME=VALUE`, user units). The run is the 
 case (model.sharpness = 0) is calibrated with the smooth model `--sharpness` (default 30).
 
 By default a fit is a global search (35 generations of 16 CMA-ES samples, one float32 forward
-run each, `--search`, calibration/search.py) and then Levenberg-Marquardt from its best point
-with the Jacobian by forward differences (`--mode fd`); `--search 0` fits from 4 screened starts.
+run each, `--search`, calibration/search.py; only where one forward run is at most 5e6
+particle-steps) and then Levenberg-Marquardt from its best point with the Jacobian by forward
+differences (`--mode fd`); `--search 0` (and a larger run) fits from 4 screened starts.
 
 The stations cover the whole curve (`--window full`, default) or end, with the run, shortly
 after the curve's main drop (`--window auto`, calibration/parts.py). `--joint
@@ -233,6 +234,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
         parts, problem = ensemble_cli.from_args(args, parts, z0)
     else:
         ensemble_cli.check_unused(args)
+    options.resolve_search(args, sum(p.setup.particles.n * p.setup.n_steps for p in parts))
     out = Path(args.out or f"calibrations/{case['meta']['name']}")
     out.mkdir(parents=True, exist_ok=True)
     for p in parts:

@@ -9,8 +9,9 @@ import math
 from calibration import ensemble_cli
 
 __all__ = ["DEFAULT_SHARPNESS", "DEFAULT_ITERATIONS", "DEFAULT_SCREEN", "DEFAULT_SEARCH",
-           "DEFAULT_SEARCH_POPULATION", "add_arguments", "resolve_defaults", "check_args",
-           "command_line", "parse_joint", "bounded", "loss_weights"]
+           "DEFAULT_SEARCH_POPULATION", "SEARCH_MAX_PARTICLE_STEPS", "add_arguments",
+           "resolve_defaults", "resolve_search", "check_args", "command_line", "parse_joint",
+           "bounded", "loss_weights"]
 
 DEFAULT_SHARPNESS = 30.0
 DEFAULT_ITERATIONS = 20
@@ -19,6 +20,9 @@ DEFAULT_SCREEN = 4
 # float32 runs, then LM on forward differences; measured on the ~800-particle twin
 DEFAULT_SEARCH = 35
 DEFAULT_SEARCH_POPULATION = 16
+# the search is the default up to this size of one forward run (particles x steps, all curves):
+# its 561 runs take ~12 min at the ~800-particle twin's 2.2 M on 2 CPU cores, ~30 min here
+SEARCH_MAX_PARTICLE_STEPS = 5_000_000
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -52,7 +56,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"global first stage: G generations of CMA-ES (derivative-free, one "
                         f"forward run per sample, initial spread --spread) from the start; the "
                         f"fit starts from its best point and --screen is not used (default "
-                        f"{DEFAULT_SEARCH}, 0 with --ensemble; 0: none)")
+                        f"{DEFAULT_SEARCH} where one forward run is at most "
+                        f"{SEARCH_MAX_PARTICLE_STEPS:.0e} particle-steps or another --search-* "
+                        f"option is given, else 0, and 0 with --ensemble; 0: none)")
     p.add_argument("--search-population", type=int, default=None, metavar="N",
                    help=f"CMA-ES samples per generation (default {DEFAULT_SEARCH_POPULATION})")
     p.add_argument("--search-realizations", type=int, default=0, metavar="K",
@@ -142,18 +148,35 @@ def _count(option: str, k: int) -> None:
 
 def resolve_defaults(args: argparse.Namespace) -> None:
     """Write the defaults that depend on other options into `args` (so that fit.json's command
-    line names them): --search DEFAULT_SEARCH (0 with --ensemble, whose every evaluation is N
-    runs), --search-population DEFAULT_SEARCH_POPULATION, --search-dtype float32 with a search
-    (case without one or with --ensemble), --mode fd (forward with --ensemble)."""
-    ensemble = bool(getattr(args, "ensemble", 0))
+    line names them): --mode fd (forward with --ensemble); with --ensemble (N runs per
+    evaluation) --search 0 and --search-dtype case. --search itself, where not given, waits
+    for the run's size (`resolve_search`)."""
+    if getattr(args, "ensemble", 0):
+        args.search = 0 if args.search is None else args.search
+        args.search_dtype = "case" if args.search_dtype is None else args.search_dtype
+    if args.mode is None:
+        args.mode = "forward" if getattr(args, "ensemble", 0) else "fd"
+
+
+def resolve_search(args: argparse.Namespace, particle_steps: int) -> None:
+    """--search not given: DEFAULT_SEARCH generations where one forward run (all curves) is at
+    most SEARCH_MAX_PARTICLE_STEPS particle-steps or another search option was given, else 0
+    with a line saying so; then --search-population DEFAULT_SEARCH_POPULATION and
+    --search-dtype float32 with a search (case without). In `args`, in place."""
     if args.search is None:
-        args.search = 0 if ensemble else DEFAULT_SEARCH
+        asked = (args.search_population is not None or args.search_dtype is not None
+                 or args.search_realizations)
+        args.search = DEFAULT_SEARCH if asked or particle_steps <= SEARCH_MAX_PARTICLE_STEPS else 0
+        if not args.search:
+            print(f"no search: one forward run is {particle_steps:.3g} particle-steps, over the "
+                  f"{SEARCH_MAX_PARTICLE_STEPS:.3g} up to which the search is the default (its "
+                  f"{DEFAULT_SEARCH * DEFAULT_SEARCH_POPULATION + 1} runs would take hours on a "
+                  f"CPU); fitting from {args.screen} screened starts (--search "
+                  f"{DEFAULT_SEARCH} runs it)")
     if args.search_population is None and args.search:
         args.search_population = DEFAULT_SEARCH_POPULATION
     if args.search_dtype is None:
-        args.search_dtype = "float32" if args.search and not ensemble else "case"
-    if args.mode is None:
-        args.mode = "forward" if ensemble else "fd"
+        args.search_dtype = "float32" if args.search else "case"
 
 
 def check_args(args: argparse.Namespace) -> None:
@@ -172,12 +195,12 @@ def check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--fd-step = {args.fd_step} is out of range: allowed (0, 1]")
     if args.screen < 1:
         raise ValueError(f"--screen = {args.screen} is out of range: allowed >= 1")
-    if args.search < 0:
+    if args.search is not None and args.search < 0:
         raise ValueError(f"--search = {args.search} is out of range: allowed >= 0")
     if args.search_population is not None and args.search_population < 2:
         raise ValueError(f"--search-population = {args.search_population} is out of range: "
                          "allowed >= 2")
-    if args.search_dtype != "case" and args.search == 0:
+    if args.search_dtype == "float32" and args.search == 0:
         raise ValueError(f"--search-dtype {args.search_dtype} without --search: allowed only "
                          "with --search G > 0")
     _count("--search-realizations", args.search_realizations)

@@ -29,14 +29,24 @@ def _argv(out: Path, *extra: str, fit: str = ",".join(make_synthetic.TRUTH)) -> 
             "--stations", "36", "--out", str(out), *sets, *PIECE, *extra]
 
 
-def test_defaults_search_first_then_lm_on_forward_differences():
+def test_defaults_search_first_then_lm_on_forward_differences(capsys):
     """Without options a fit is the global search (35 generations of 16, float32 runs) and LM on
-    forward differences; with --ensemble (N runs per evaluation) no search and jacfwd; every
-    option given explicitly is kept, and the explicit command line names the resolved values."""
+    forward differences, up to SEARCH_MAX_PARTICLE_STEPS per forward run; a larger run fits
+    from the screened starts and says so, unless a search option asks for it; with --ensemble
+    (N runs per evaluation) no search and jacfwd; every option given is kept, and the explicit
+    command line names the resolved values."""
     from calibration import options
 
-    args = cli.parse_args(_argv(Path("x"))[:-len(PIECE)])
-    options.check_args(args)
+    small, large = 126 * 360, options.SEARCH_MAX_PARTICLE_STEPS + 1
+    bare = _argv(Path("x"))[:-len(PIECE)]
+
+    def resolved(argv, particle_steps=small):
+        args = cli.parse_args(argv)
+        options.check_args(args)
+        options.resolve_search(args, particle_steps)
+        return args
+
+    args = resolved(bare)
     assert (args.search, args.search_population, args.search_dtype, args.mode) == (
         options.DEFAULT_SEARCH, options.DEFAULT_SEARCH_POPULATION, "float32", "fd")
     assert (options.DEFAULT_SEARCH, options.DEFAULT_SEARCH_POPULATION) == (35, 16)
@@ -44,17 +54,21 @@ def test_defaults_search_first_then_lm_on_forward_differences():
     for opt, val in (("--search", "35"), ("--search-population", "16"),
                      ("--search-dtype", "float32"), ("--mode", "fd")):
         assert cmd[cmd.index(opt) + 1] == val
-    ens = cli.parse_args([*_argv(Path("x"))[:-len(PIECE)], "--ensemble", "2"])
-    options.check_args(ens)
+    capsys.readouterr()
+    big = resolved(bare, large)
+    assert (big.search, big.search_population, big.search_dtype, big.mode) == (
+        0, None, "case", "fd")
+    assert "no search: one forward run is" in capsys.readouterr().out
+    asked = resolved([*bare, "--search-population", "8"], large)
+    assert (asked.search, asked.search_population, asked.search_dtype) == (35, 8, "float32")
+    ens = resolved([*bare, "--ensemble", "2"])
     assert (ens.search, ens.search_population, ens.search_dtype, ens.mode) == (
         0, None, "case", "forward")
-    given = cli.parse_args(_argv(Path("x"), "--search", "3", "--search-population", "6",
-                                 "--search-dtype", "case", "--mode", "reverse"))
-    options.check_args(given)
+    given = resolved(_argv(Path("x"), "--search", "3", "--search-population", "6",
+                           "--search-dtype", "case", "--mode", "reverse"), large)
     assert (given.search, given.search_population, given.search_dtype, given.mode) == (
         3, 6, "case", "reverse")
-    none = cli.parse_args(_argv(Path("x")))
-    options.check_args(none)
+    none = resolved(_argv(Path("x")))
     assert (none.search, none.search_population, none.search_dtype) == (0, None, "case")
 
 
