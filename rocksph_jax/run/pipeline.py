@@ -100,13 +100,14 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
         parts = [prior_curve] if prior_curve is not None else []
         return records.concat_curves(parts + [records.record_to_curve(model, r) for r in recs])
 
-    def save(recs, model, st, snapshots, csv=False):
+    def save(recs, model, st, snapshots, csv=False, curve=None):
         snapshots = tuple(snapshots)
         known = collected["in_file"]
         same = known is not None and len(known) <= len(snapshots) and all(
             a is b for a, b in zip(known, snapshots[:len(known)], strict=True))
-        records.write_run_files(out_dir, meta, curve_so_far(model, recs), snapshots, model, st,
-                                csv=csv, written=len(known) if same else None)
+        curve = curve_so_far(model, recs) if curve is None else curve
+        records.write_run_files(out_dir, meta, curve, snapshots, model, st, csv=csv,
+                                written=len(known) if same else None)
         collected["saved"], collected["in_file"] = time.time(), snapshots
 
     def on_chunk(model, st, rec):
@@ -140,7 +141,7 @@ def _execute(setup, state, out_dir, prior_curve, prior_snaps, n_steps, progress,
             snapshots = list(collected["done"][3])
             if not snapshots or snapshots[-1]["step"] != int(out.state.step):
                 snapshots.append(records.snapshot_of(out.state, setup.params))
-            save(collected["done"][0], out.model, out.state, snapshots, csv=True)
+            save(collected["done"][0], out.model, out.state, snapshots, csv=True, curve=curve)
         except (Interrupted, KeyboardInterrupt) as err:
             signals.defer_signals()
             save(*collected["done"], csv=True)

@@ -181,16 +181,16 @@ def write_run_files(out_dir: str | Path, meta: Mapping[str, Any], curve: Mapping
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = [write_case(out, meta["case"])] if case else []
-    if written is not None and not 0 <= written <= len(snapshots):
+    if written is None:
+        files.append(io.write_run(out / "run.h5", meta, curve, list(snapshots),
+                                  restart_data(model, state)))
+    elif not 0 <= written <= len(snapshots):
         raise ValueError(f"written = {written} is out of range: allowed 0 to "
                          f"{len(snapshots)} (the snapshots given)")
-    if written is not None:
+    else:
         files.append(io.update_run(out / "run.h5", curve=curve,
                                    snapshots=list(snapshots[written:]),
                                    restart=restart_data(model, state)))
-    else:
-        files.append(io.write_run(out / "run.h5", meta, curve, list(snapshots),
-                                  restart_data(model, state)))
     if csv:
         files.append(io.write_curve_csv(out / "stress_strain.csv", curve, meta))
         files.append(write_summary(out / "summary.json", curve, snapshots))
