@@ -15,7 +15,8 @@ In an ensemble fit the residuals are already in units of their noise model's sig
 A parameter's interval is reported as unbounded (None) with a warning when
 
 * it is at a bound: |z_i| > AT_BOUND_Z (the sigmoid within 4.5e-5 of the range's end), the
-  Gaussian approximation does not hold there;
+  Gaussian approximation does not hold there; or its interval reaches that far (the bounds,
+  not the data, would end it);
 * its correlation with another parameter exceeds CORR_MAX in magnitude (only a combination is
   determined: see `combinations`);
 * it has a weight > WEAK_WEIGHT in a singular vector of the column-normalised Jacobian whose
@@ -178,8 +179,16 @@ def uncertainty(specs, z: np.ndarray, r: np.ndarray, Jz: np.ndarray,
             continue
         # around the fit and around its quadratic model's minimum (<= GN_STEP_MAX sigma off)
         lo, hi = min(z[i], z[i] + delta[i]), max(z[i], z[i] + delta[i])
-        ends = transforms.from_latent_np((s, s), np.array([lo - level * sd_z[i],
-                                                           hi + level * sd_z[i]]))
+        ends_z = np.array([lo - level * sd_z[i], hi + level * sd_z[i]])
+        if any(_at_bound(s, e) for e in ends_z):
+            flags[i].append("interval at bound")
+            warnings.append(f"{s.name}: its {level:g}-sigma interval reaches a bound of "
+                            f"[{s.lo:g}, {s.hi:g}]: the bounds, not the data, end it; not "
+                            "determined")
+            std.append(None)
+            interval.append(None)
+            continue
+        ends = transforms.from_latent_np((s, s), ends_z)
         std.append(float(abs(slope[i]) * sd_z[i]))
         interval.append([float(min(ends)), float(max(ends))])
     return {"names": [s.name for s in specs], "units": [s.unit for s in specs],

@@ -166,3 +166,20 @@ def test_another_minimum_of_m_unbounds_its_grady_kipp_partner_only():
     assert "another minimum of its Grady-Kipp partner" in rep["flags"][1]
     assert any(w.startswith("tensile_strength_MPa: weibull_m has another minimum")
                for w in rep["warnings"])
+
+
+def test_an_interval_that_reaches_a_bound_is_unbounded_not_clipped():
+    """A weakly determined parameter whose 3-sigma latent interval runs into the sigmoid's
+    saturation: the bound, not the data, would end it; it is reported unbounded with a warning
+    (the interval check, which evaluates the loss at the ends, then skips it)."""
+    specs = transforms.specs(["cohesion_MPa", "weibull_m"])
+    z = np.array([np.log(15.0 / 1000.0), np.log(7.0 / 100.0)])
+    rng = np.random.default_rng(0)
+    Jz = np.stack([rng.standard_normal(40), 1e-5 * rng.standard_normal(40)], axis=1)
+    r = 0.01 * rng.standard_normal(40)
+    rep = report.uncertainty(specs, z, r, Jz)
+    assert rep["interval"][0] is not None and rep["std"][0] is not None
+    assert rep["interval"][1] is None and rep["std"][1] is None
+    assert "interval at bound" in rep["flags"][1]
+    assert any(w.startswith("weibull_m: its 3-sigma interval reaches a bound of [0, 100]")
+               for w in rep["warnings"]), rep["warnings"]
