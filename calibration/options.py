@@ -67,6 +67,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "the runs): past a flawed specimen's main drop one run is one "
                         "realization of a crack sequence and cannot rank nearby points, the "
                         "mean can (default 0: one run per sample)")
+    p.add_argument("--search-stages", choices=("none", "auto"), default="none",
+                   help="with --search: none (default) searches all parameters at once; auto "
+                        "runs it in three stages where the fit has the softening threshold, a "
+                        "tensile parameter and another (2/7 of the generations with the "
+                        "softening threshold held, 2/7 with the tensile parameters held, the "
+                        "rest on all at a third of the step; measured no better on the "
+                        "~800-particle twin, docs/calibration.md)")
     p.add_argument("--search-dtype", choices=("case", "float32"), default=None,
                    help="precision of the search's forward runs: float32 (default with a "
                         "search; ~1.35x faster on 2 CPU cores; its losses agree with float64 "

@@ -16,6 +16,7 @@ fewer starts than perturbations of the best.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -65,11 +66,21 @@ def _search(args, problem, z0, out: Path, k: int) -> tuple[np.ndarray, dict]:
     n_workers = workers(args)
     k_real = args.search_realizations
     what = _objective(k_real)
-    res = search.cma_search(_search_loss(problem, k_real, args.seed), z0,
-                            sigma=args.spread, generations=args.search, population=pop,
-                            seed=args.seed + k, state_file=out / _suffix("search_state.pkl", k),
-                            resume=args.resume, callback=progress, workers=n_workers,
-                            objective=what)
+    kw = dict(sigma=args.spread, population=pop, seed=args.seed + k,
+              state_file=out / _suffix("search_state.pkl", k), resume=args.resume,
+              callback=progress, workers=n_workers, objective=what)
+    stages = (search.default_stages(names, args.search) if args.search_stages == "auto"
+              else None)
+    if stages is None:
+        res = search.cma_search(_search_loss(problem, k_real, args.seed), z0,
+                                generations=args.search, **kw)
+    else:
+        print("search in stages: " + "; ".join(
+            f"{s.generations} generations" + (f" with {', '.join(s.held)} held" if s.held
+                                              else f" on all at {s.sigma_fraction:.2g} x the step")
+            for s in stages))
+        res = search.staged_search(_search_loss(problem, k_real, args.seed), z0, names,
+                                   stages, **kw)
     dtype = str(np.dtype(problem.dtype))
     runs = res.evaluations * max(k_real, 1) * len(problem.problems)
     print(f"search {k}: {res.message} after {res.generations} generations of {pop}, "
@@ -77,7 +88,9 @@ def _search(args, problem, z0, out: Path, k: int) -> tuple[np.ndarray, dict]:
           f"{res.history['best_loss'][0]:.4e} -> {res.loss:.4e}; fitting from its best point")
     values = dict(zip(names, problem.values(res.z).tolist(), strict=True))
     mean = dict(zip(names, problem.values(res.mean).tolist(), strict=True))
+    staged = None if stages is None else [dataclasses.asdict(s) for s in stages]
     return res.z, {**res.as_dict(), "population": pop, "values": values, "mean_values": mean,
+                   "stages": staged,
                    "dtype": dtype, "workers": n_workers, "realizations": k_real, "runs": runs}
 
 

@@ -1,6 +1,7 @@
 """The CMA-ES first stage (calibration.search): finds the global minimum of a rugged loss
 where a local descent stops in the nearest pit, resumes identically, ranks NaN losses last,
-runs a generation's samples at once on threads with the same result."""
+runs a generation's samples at once on threads with the same result, and runs in stages that
+hold some coordinates (`staged_search`)."""
 
 import math
 import threading
@@ -120,3 +121,51 @@ def test_first_alone_runs_the_first_point_on_the_calling_thread_before_the_other
 def test_bad_settings_name_the_field(kw, field):
     with pytest.raises(ValueError, match=f"^{field} = .* out of range: allowed"):
         search.cma_search(rugged, np.zeros(2), **kw)
+
+
+def test_a_stage_keeps_its_held_coordinates_at_the_start():
+    z0 = np.array([0.3, -0.25, 0.28])
+    res = search.cma_search(rugged, z0, sigma=0.3, generations=6, seed=0, free=[0, 2])
+    np.testing.assert_array_equal(res.points[:, 1], z0[1])
+    assert res.z[1] == z0[1] and res.mean[1] == z0[1]
+    assert np.ptp(res.points[:, 0]) > 0.1 and np.ptp(res.points[:, 2]) > 0.1
+    with pytest.raises(ValueError, match=r"^free = \[0, 3\] is out of range: allowed"):
+        search.cma_search(rugged, z0, generations=1, free=[0, 3])
+
+
+def valley(z: np.ndarray) -> float:
+    """A narrow curved valley z1 = z0^2 with a shallow far end: a side pit at z = (0.6, 0.36,
+    ...) of depth 0.02 and the minimum 0 at the origin (latent units)."""
+    z = np.asarray(z, np.float64)
+    side = 0.02 * (1.0 - np.exp(-np.sum((z - [0.6, 0.36, 0.0]) ** 2) / 0.02))
+    return float(50 * (z[1] - z[0] ** 2) ** 2 + 0.1 * z[0] ** 2 + z[2] ** 2 + side - 0.02)
+
+
+def test_staged_search_runs_its_stages_from_each_mean_and_resumes(tmp_path):
+    names = ["cohesion_MPa", "softening_threshold", "tensile_strength_MPa"]
+    stages = search.default_stages(names, 14)
+    assert [s.held for s in stages] == [("softening_threshold",), ("tensile_strength_MPa",), ()]
+    assert [s.generations for s in stages] == [4, 4, 6]
+    assert search.default_stages(["cohesion_MPa", "tensile_strength_MPa"], 14) is None
+    assert search.default_stages(["softening_threshold", "weibull_m"], 14) is None
+    z0 = np.array([0.3, 0.2, -0.25])
+    gens = []
+    res = search.staged_search(valley, z0, names, stages, sigma=0.3, seed=0, population=6,
+                               callback=lambda g, info: gens.append(g))
+    assert gens == list(range(1, 15)) and res.generations == 14
+    assert res.evaluations == 3 + 14 * 6 == len(res.points) == len(res.losses)
+    first = res.points[1:1 + 4 * 6]
+    np.testing.assert_array_equal(first[:, 1], z0[1])  # stage 0: softening threshold held
+    second = res.points[2 + 4 * 6:2 + 8 * 6]
+    assert np.ptp(second[:, 2]) == 0 and np.ptp(second[:, 1]) > 0  # stage 1: tensile held
+    assert res.loss == res.losses.min() and valley(res.z) == res.loss
+    f = tmp_path / "search_state.pkl"
+    part = search.staged_search(valley, z0, names, stages[:2], sigma=0.3, seed=0,
+                                population=6, state_file=f)
+    assert part.generations == 8 and (tmp_path / "search_state.pkl.stage1").exists()
+    again = search.staged_search(valley, z0, names, stages, sigma=0.3, seed=0, population=6,
+                                 state_file=f, resume=True)
+    np.testing.assert_allclose(again.z, res.z, rtol=0, atol=1e-9)
+    assert again.evaluations == res.evaluations
+    with pytest.raises(ValueError, match="held .* not fitted"):
+        search.staged_search(valley, z0, ["a", "b", "c"], stages)
