@@ -244,7 +244,7 @@ class Stage:
     sigma_fraction: float = 1.0
 
 
-# the parameters of the two failure mechanisms (transforms.PARAMS names)
+# the parameters of the two failure mechanisms (`transforms.PARAMETERS` names)
 SOFTENING = ("softening_threshold",)
 TENSILE = ("tensile_strength_MPa", "weibull_log10_k", "weibull_m")
 
