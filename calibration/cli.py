@@ -13,7 +13,7 @@ particle-steps) and then Levenberg-Marquardt from its best point with the Jacobi
 differences (`--mode fd`); `--search 0` (and a larger run) fits from 4 screened starts.
 
 The stations cover the whole curve (`--window full`, default) or end, with the run, shortly
-after the curve's main drop (`--window auto`, calibration/parts.py). `--joint
+after the curve's main drop (`--window auto [--post-drop F]`, calibration/parts.py). `--joint
 'CASE.toml;CURVE.csv;SECTION.KEY=VALUE'` adds curves that share the fitted parameters (another
 loading rate, flaw angle or an intact twin), each with its own case and overrides.
 `--ensemble N` fits the mean over the rock seeds material.seed .. + N - 1 of a heterogeneous
@@ -92,7 +92,8 @@ def _build(args: argparse.Namespace, specs, given, extra: tuple[str, ...] = ()):
 
     kw = dict(strain_unit=args.strain_unit, starts=given, sharpness=args.sharpness,
               n_stations=args.stations, window=args.window, mode=args.mode,
-              weights=options.loss_weights(args.weight), fd_step=args.fd_step)
+              weights=options.loss_weights(args.weight), fd_step=args.fd_step,
+              post_drop=args.post_drop)
     out = [parts.build_part(args.case, args.curve, [*args.set, *extra], specs,
                             final_strain=args.final_strain, **kw)]
     out[0], specs = parts.share_tensile_rate(out[0], specs)

@@ -14,6 +14,8 @@ __all__ = ["DEFAULT_SHARPNESS", "DEFAULT_ITERATIONS", "DEFAULT_SCREEN", "DEFAULT
            "bounded", "loss_weights"]
 
 DEFAULT_SHARPNESS = 30.0
+# --window auto ends the stations at the main drop's strain times (1 + --post-drop)
+DEFAULT_POST_DROP = 0.15
 DEFAULT_ITERATIONS = 20
 DEFAULT_SCREEN = 4
 # the global first stage by default (docs/calibration.md, "Benchmark"): 35 generations of 16,
@@ -130,6 +132,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--window", choices=("full", "auto"), default="full",
                    help="stations cover the whole curve (full, default) or end, with the run, "
                         "shortly after the curve's main drop (auto)")
+    p.add_argument("--post-drop", type=float, default=None, metavar="F",
+                   help=f"with --window auto: the stations end at the main drop's strain (the "
+                        f"first after the peak below half of it) times 1 + F (default "
+                        f"{DEFAULT_POST_DROP:g})")
     p.add_argument("--joint", action="append", default=[],
                    metavar="'CASE.toml;CURVE.csv[;SECTION.KEY=VALUE...]'",
                    help="another curve sharing the fitted parameters, with its own case file "
@@ -240,6 +246,11 @@ def check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--learning-rate = {args.learning_rate} is out of range: allowed > 0")
     if args.sharpness is not None and args.sharpness < 0:
         raise ValueError(f"--sharpness = {args.sharpness} is out of range: allowed >= 0")
+    if args.post_drop is not None and not 0 <= args.post_drop <= 10:
+        raise ValueError(f"--post-drop = {args.post_drop} is out of range: allowed [0, 10]")
+    if args.post_drop is not None and args.window != "auto":
+        raise ValueError(f"--post-drop {args.post_drop} with --window {args.window}: allowed "
+                         "only with --window auto")
     if args.final_strain is not None and not 0 < args.final_strain <= 0.2:
         raise ValueError(f"--final-strain = {args.final_strain} is out of range: allowed "
                          "(0, 0.2]")

@@ -17,13 +17,13 @@ from typing import Any
 import numpy as np
 
 from calibration import curves, fit, losses, tensile, transforms
-from calibration.options import DEFAULT_SHARPNESS
+from calibration.options import DEFAULT_POST_DROP, DEFAULT_SHARPNESS
 
 __all__ = ["Part", "build_part", "station_window", "share_tensile_rate", "DEFAULT_SHARPNESS",
            "POST_DROP_FRACTION"]
 
 # the auto window ends at the main drop's strain times (1 + POST_DROP_FRACTION)
-POST_DROP_FRACTION = 0.15
+POST_DROP_FRACTION = DEFAULT_POST_DROP
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -62,10 +62,11 @@ def build_part(case_path: str | Path, curve_path: str | Path, sets: Sequence[str
                starts: dict[str, float] | None = None, final_strain: float | None = None,
                sharpness: float | None = None, n_stations: int = 32, window: str = "full",
                mode: str = "forward", weights: losses.LossWeights | None = None,
-               fd_step: float = 0.02) -> Part:
+               fd_step: float = 0.02, post_drop: float | None = None) -> Part:
     """Build one part (see the module doc). `starts` (user units) override the case's values
     of fitted parameters; `weights` of the loss terms (default `losses.LossWeights()`);
-    `fd_step` the latent step of mode 'fd'."""
+    `fd_step` the latent step of mode 'fd'; `post_drop` the auto window's reach past the main
+    drop (fraction of its strain, default POST_DROP_FRACTION)."""
     import jax
 
     from rocksph_jax.case import config
@@ -74,7 +75,8 @@ def build_part(case_path: str | Path, curve_path: str | Path, sets: Sequence[str
     if window not in ("auto", "full"):
         raise ValueError(f"--window = {window!r} is out of range: allowed 'auto' or 'full'")
     e_meas, s_meas = curves.load_curve(curve_path, strain_unit)
-    e_end = station_window(e_meas, s_meas) if window == "auto" else float(np.max(e_meas))
+    post = POST_DROP_FRACTION if post_drop is None else post_drop
+    e_end = station_window(e_meas, s_meas, post) if window == "auto" else float(np.max(e_meas))
     # the run ends at the window (a hair less so that rounding in the file cannot add a record)
     final = final_strain if final_strain is not None else e_end * (1.0 - 1e-6)
     all_sets = list(sets) + [f"loading.final_strain={final!r}"]
