@@ -10,10 +10,13 @@ case (model.sharpness = 0) is calibrated with the smooth model `--sharpness` (de
 By default a fit is a global search (35 generations of 16 CMA-ES samples, one float32 forward
 run each, `--search`, calibration/search.py; only where one forward run is at most 5e6
 particle-steps) and then Levenberg-Marquardt from its best point with the Jacobian by forward
-differences (`--mode fd`); `--search 0` (and a larger run) fits from 4 screened starts.
+differences (`--mode fd`), twice (`--multi-start 2`: the second search with the next seed and
+twice the population, the lower loss kept); `--search 0` (and a larger run) fits once from 4
+screened starts.
 
-The stations cover the whole curve (`--window full`, default) or end, with the run, shortly
-after the curve's main drop (`--window auto [--post-drop F]`, calibration/parts.py). `--joint
+The stations end, with the run, shortly after the curve's main drop (`--window auto`, default:
+at the first strain past the peak where the curve is below half of it, times 1 + `--post-drop`
+0.75; calibration/parts.py) or cover the whole curve (`--window full`). `--joint
 'CASE.toml;CURVE.csv;SECTION.KEY=VALUE'` adds curves that share the fitted parameters (another
 loading rate, flaw angle or an intact twin), each with its own case and overrides.
 `--ensemble N` fits the mean over the rock seeds material.seed .. + N - 1 of a heterogeneous

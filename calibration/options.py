@@ -8,14 +8,21 @@ import math
 
 from calibration import ensemble_cli
 
-__all__ = ["DEFAULT_SHARPNESS", "DEFAULT_ITERATIONS", "DEFAULT_SCREEN", "DEFAULT_SEARCH",
+__all__ = ["DEFAULT_SHARPNESS", "DEFAULT_WINDOW", "DEFAULT_POST_DROP", "DEFAULT_MULTI_START",
+           "DEFAULT_ITERATIONS", "DEFAULT_SCREEN", "DEFAULT_SEARCH",
            "DEFAULT_SEARCH_POPULATION", "SEARCH_MAX_PARTICLE_STEPS", "add_arguments",
            "resolve_defaults", "resolve_search", "check_args", "command_line", "parse_joint",
            "bounded", "loss_weights"]
 
 DEFAULT_SHARPNESS = 30.0
-# --window auto ends the stations at the main drop's strain times (1 + --post-drop)
-DEFAULT_POST_DROP = 0.15
+# the stations (and the run) end at the main drop's strain times (1 + --post-drop): measured on
+# the ~800-particle twin (docs/calibration.md "The defaults"), the drop and the return to the
+# post-peak level rank the points; the tail past it is one realization of a crack sequence
+DEFAULT_WINDOW = "auto"
+DEFAULT_POST_DROP = 0.75
+# fits where a search runs: a second search (next seed, twice the population) and its fit, the
+# lower loss kept; with --noise-mpa they end early when two fits agree
+DEFAULT_MULTI_START = 2
 DEFAULT_ITERATIONS = 20
 DEFAULT_SCREEN = 4
 # the global first stage by default (docs/calibration.md, "Benchmark"): 35 generations of 16,
@@ -117,8 +124,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         f"{DEFAULT_SHARPNESS:g} for a hard-switch case; 0 keeps hard switches)")
     p.add_argument("--final-strain", type=float, default=None,
                    help="run to this axial strain (default: the curve's last strain)")
-    p.add_argument("--multi-start", type=int, default=1, metavar="K",
-                   help="up to K fits: from the (screened) start and K-1 random latent "
+    p.add_argument("--multi-start", type=int, default=None, metavar="K",
+                   help=f"up to K fits (default {DEFAULT_MULTI_START} where a search runs, else "
+                        "1): from the (screened) start and K-1 random latent "
                         "perturbations of it, or with --search K searches (next seed, twice "
                         "the population each) and a fit from each; with --noise-mpa they end "
                         "when two fits reach the stated noise with chi^2 within 9 (a best fit "
@@ -129,9 +137,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts")
     p.add_argument("--resume", action="store_true",
                    help="continue from DIR/fit_state.json (same options)")
-    p.add_argument("--window", choices=("full", "auto"), default="full",
-                   help="stations cover the whole curve (full, default) or end, with the run, "
-                        "shortly after the curve's main drop (auto)")
+    p.add_argument("--window", choices=("full", "auto"), default=DEFAULT_WINDOW,
+                   help="stations end, with the run, shortly after the curve's main drop "
+                        "(auto, default) or cover the whole curve (full)")
     p.add_argument("--post-drop", type=float, default=None, metavar="F",
                    help=f"with --window auto: the stations end at the main drop's strain (the "
                         f"first after the peak below half of it) times 1 + F (default "
@@ -174,8 +182,9 @@ def resolve_defaults(args: argparse.Namespace) -> None:
 def resolve_search(args: argparse.Namespace, particle_steps: int) -> None:
     """--search not given: DEFAULT_SEARCH generations where one forward run (all curves) is at
     most SEARCH_MAX_PARTICLE_STEPS particle-steps or another search option was given, else 0
-    with a line saying so; then --search-population DEFAULT_SEARCH_POPULATION and
-    --search-dtype float32 with a search (case without). In `args`, in place."""
+    with a line saying so; then --search-population DEFAULT_SEARCH_POPULATION, --multi-start
+    DEFAULT_MULTI_START and --search-dtype float32 with a search (1 and case without). In
+    `args`, in place."""
     if args.search is None:
         asked = (args.search_population is not None or args.search_dtype is not None
                  or args.search_realizations)
@@ -188,6 +197,8 @@ def resolve_search(args: argparse.Namespace, particle_steps: int) -> None:
                   f"{DEFAULT_SEARCH} runs it)")
     if args.search_population is None and args.search:
         args.search_population = DEFAULT_SEARCH_POPULATION
+    if args.multi_start is None:
+        args.multi_start = DEFAULT_MULTI_START if args.search else 1
     if args.search_dtype is None:
         args.search_dtype = "float32" if args.search else "case"
 
@@ -237,7 +248,7 @@ def check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--workers = {args.workers} is out of range: allowed >= 1")
     if not args.spread > 0:
         raise ValueError(f"--spread = {args.spread} is out of range: allowed > 0")
-    if args.multi_start < 1:
+    if args.multi_start is not None and args.multi_start < 1:
         raise ValueError(f"--multi-start = {args.multi_start} is out of range: allowed >= 1")
     if args.schedule != "constant" and args.method != "adam":
         raise ValueError(f"--schedule {args.schedule} with --method {args.method}: allowed only "

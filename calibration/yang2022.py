@@ -75,9 +75,10 @@ def run(raw_case: dict[str, Any], args: argparse.Namespace) -> int:
     argv = ["--curve", args.curve, "--strain-unit", args.strain_unit, "--fit", args.fit,
             "--iterations", str(args.iterations), "--method", args.method,
             "--sharpness", str(args.sharpness), "--set", f'numerics.dtype="{args.dtype}"',
-            # the settings these scripts were measured with (before the search and forward
-            # differences became calibrate's defaults): a search of 50 x 100 mm runs is hours
-            "--search", "0", "--mode", "forward"]
+            # the settings these scripts were measured with (before the search, forward
+            # differences and the auto window became calibrate's defaults): a search of
+            # 50 x 100 mm runs is hours
+            "--search", "0", "--mode", "forward", "--window", "full"]
     return cli.calibrate_case(raw_case, argv, out)
 
 

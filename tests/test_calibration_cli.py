@@ -31,7 +31,8 @@ def _argv(out: Path, *extra: str, fit: str = ",".join(make_synthetic.TRUTH)) -> 
 
 def test_defaults_search_first_then_lm_on_forward_differences(capsys):
     """Without options a fit is the global search (35 generations of 16, float32 runs) and LM on
-    forward differences, up to SEARCH_MAX_PARTICLE_STEPS per forward run; a larger run fits
+    forward differences, twice (--multi-start 2), on the auto window, up to
+    SEARCH_MAX_PARTICLE_STEPS per forward run; a larger run fits once
     from the screened starts and says so, unless a search option asks for it; with --ensemble
     (N runs per evaluation) no search and jacfwd; every option given is kept, and the explicit
     command line names the resolved values."""
@@ -50,20 +51,24 @@ def test_defaults_search_first_then_lm_on_forward_differences(capsys):
     assert (args.search, args.search_population, args.search_dtype, args.mode) == (
         options.DEFAULT_SEARCH, options.DEFAULT_SEARCH_POPULATION, "float32", "fd")
     assert (options.DEFAULT_SEARCH, options.DEFAULT_SEARCH_POPULATION) == (35, 16)
+    # a second search and fit (the lower loss kept); the stations end after the main drop
+    assert (args.multi_start, args.window, args.post_drop) == (2, "auto", None)
+    assert (options.DEFAULT_MULTI_START, options.DEFAULT_POST_DROP) == (2, 0.75)
     cmd = options.command_line(args)
     for opt, val in (("--search", "35"), ("--search-population", "16"),
-                     ("--search-dtype", "float32"), ("--mode", "fd")):
+                     ("--search-dtype", "float32"), ("--mode", "fd"), ("--multi-start", "2"),
+                     ("--window", "auto")):
         assert cmd[cmd.index(opt) + 1] == val
     capsys.readouterr()
     big = resolved(bare, large)
-    assert (big.search, big.search_population, big.search_dtype, big.mode) == (
-        0, None, "case", "fd")
+    assert (big.search, big.search_population, big.search_dtype, big.mode, big.multi_start) == (
+        0, None, "case", "fd", 1)
     assert "no search: one forward run is" in capsys.readouterr().out
     asked = resolved([*bare, "--search-population", "8"], large)
     assert (asked.search, asked.search_population, asked.search_dtype) == (35, 8, "float32")
     ens = resolved([*bare, "--ensemble", "2"])
-    assert (ens.search, ens.search_population, ens.search_dtype, ens.mode) == (
-        0, None, "case", "forward")
+    assert (ens.search, ens.search_population, ens.search_dtype, ens.mode, ens.multi_start) == (
+        0, None, "case", "forward", 1)
     given = resolved(_argv(Path("x"), "--search", "3", "--search-population", "6",
                            "--search-dtype", "case", "--mode", "reverse"), large)
     assert (given.search, given.search_population, given.search_dtype, given.mode) == (
@@ -384,7 +389,8 @@ def test_cli_search_stage_records_and_resumes(tmp_path, capsys):
     fit.json records the search, a rerun with --resume draws nothing new."""
     out = tmp_path / "fit"
     base = ("--iterations", "0", "--search", "2", "--search-population", "4", "--no-figures",
-            "--start", "cohesion_MPa=12", "--workers", "3", "--search-dtype", "case")
+            "--start", "cohesion_MPa=12", "--workers", "3", "--search-dtype", "case",
+            "--multi-start", "1")
     assert cli.main_calibrate(cli.parse_args(_argv(out, *base))) == 0
     res = json.loads((out / "fit.json").read_text())
     printed = capsys.readouterr().out
@@ -412,7 +418,7 @@ def test_cli_search_in_float32_then_the_fit_in_the_case_precision(tmp_path, caps
     losses (residuals relative to the peak stress) agree to 1e-3 of the peak in RMS."""
     out = tmp_path / "fit"
     base = ("--iterations", "0", "--search", "1", "--search-population", "4", "--no-figures",
-            "--start", "cohesion_MPa=12", "--search-dtype", "float32")
+            "--start", "cohesion_MPa=12", "--search-dtype", "float32", "--multi-start", "1")
     assert cli.main_calibrate(cli.parse_args(_argv(out, *base))) == 0
     res = json.loads((out / "fit.json").read_text())
     s = res["search"]
@@ -429,7 +435,7 @@ def test_cli_search_over_realizations_counts_its_runs_and_refuses_a_mixed_resume
     resume of that search with one run per sample is refused (the losses would not compare)."""
     out = tmp_path / "fit"
     base = ("--iterations", "0", "--search", "1", "--search-population", "2", "--no-figures",
-            "--start", "cohesion_MPa=12", "--search-dtype", "case")
+            "--start", "cohesion_MPa=12", "--search-dtype", "case", "--multi-start", "1")
     argv = _argv(out, *base, "--search-realizations", "2")
     assert cli.main_calibrate(cli.parse_args(argv)) == 0
     s = json.loads((out / "fit.json").read_text())["search"]

@@ -48,6 +48,7 @@ def test_joint_two_rate_twin_recovers_m(tmp_path, capsys):
             "--fit", "tensile_strength_MPa,weibull_m", "--start", f"weibull_m={START_M}",
             "--start", f"tensile_strength_MPa={START_SIGMA_MPA}",
             "--method", "lm", "--iterations", "15", "--window", "auto",
+            "--post-drop", "0.15",  # the window it was measured with
             "--search", "0", "--mode", "forward",  # the screen and jacfwd, as measured
             "--no-figures",
             "--out", str(out)]

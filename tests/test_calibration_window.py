@@ -12,23 +12,25 @@ from tests.test_calibration_cli import CURVE, _argv
 
 def test_auto_window_reaches_post_drop_past_the_main_drop():
     """`--window auto` ends the stations at the first strain after the peak below half of it,
-    times 1 + post (default 0.15), capped at the curve's end; a curve that never falls keeps
+    times 1 + post (default 0.75), capped at the curve's end; a curve that never falls keeps
     its whole range."""
-    from calibration import parts
+    from calibration import options, parts
 
+    assert parts.POST_DROP_FRACTION == options.DEFAULT_POST_DROP == 0.75
     e = np.linspace(0.0, 0.01, 101)  # fraction; stress 0 .. 20 MPa at 0.3 %, 4 MPa from 0.4 %
     s = np.where(e <= 0.003, 20e6 * e / 0.003, np.where(e < 0.004, 20e6 - 16e6 * (e - 0.003)
                                                         / 0.001, 4e6))
     first_below = e[np.flatnonzero((e > 0.003) & (s < 10e6))[0]]
-    assert parts.station_window(e, s) == pytest.approx(first_below * 1.15)
-    assert parts.station_window(e, s, 0.75) == pytest.approx(first_below * 1.75)
+    assert parts.station_window(e, s, 0.15) == pytest.approx(first_below * 1.15)
+    assert parts.station_window(e, s) == pytest.approx(first_below * 1.75)  # the default
     assert parts.station_window(e, s, 10.0) == pytest.approx(0.01)
     assert parts.station_window(e, 1e6 * e) == pytest.approx(0.01)
 
 
 @pytest.mark.parametrize("extra, msg", [
     (("--window", "auto", "--post-drop", "-0.1"), "^--post-drop = -0.1 is out of range: allowed"),
-    (("--post-drop", "0.5"), "^--post-drop 0.5 with --window full: allowed only with"),
+    (("--window", "full", "--post-drop", "0.5"),
+     "^--post-drop 0.5 with --window full: allowed only with"),
 ])
 def test_cli_post_drop_is_checked(tmp_path, extra, msg):
     with pytest.raises(ValueError, match=msg):
