@@ -7,16 +7,13 @@ values come from the case (or `--start NAME=VALUE`, user units). The run is the 
 `loading.final_strain` set to the end of the measured curve (or `--final-strain`). A hard-switch
 case (model.sharpness = 0) is calibrated with the smooth model `--sharpness` (default 30).
 
-By default a fit is a global search (35 generations of 16 CMA-ES samples, one float32 forward
-run each, `--search`, calibration/search.py; only where one forward run is at most 5e6
-particle-steps) and then Levenberg-Marquardt from its best point with the Jacobian by forward
-differences (`--mode fd`), twice (`--multi-start 2`: the second search with the next seed and
-twice the population, the lower loss kept); `--search 0` (and a larger run) fits once from 4
-screened starts.
-
-The stations end, with the run, shortly after the curve's main drop (`--window auto`, default:
-at the first strain past the peak where the curve is below half of it, times 1 + `--post-drop`
-0.75; calibration/parts.py) or cover the whole curve (`--window full`). `--joint
+By default a fit is a global search (35 generations of 16 CMA-ES samples, float32 runs,
+`--search`, calibration/search.py; where one forward run is at most 5e6 particle-steps), then
+Levenberg-Marquardt on forward differences (`--mode fd`), twice (`--multi-start 2`: the second
+search with the next seed and twice the population; the lower loss kept); `--search 0` (and a
+larger run) fits once from 4 screened starts. The stations end, with the run, at 1 +
+`--post-drop` (0.75) times the first strain past the peak below half of it (`--window auto`,
+default; calibration/parts.py) or cover the whole curve (`--window full`). `--joint
 'CASE.toml;CURVE.csv;SECTION.KEY=VALUE'` adds curves that share the fitted parameters (another
 loading rate, flaw angle or an intact twin), each with its own case and overrides.
 `--ensemble N` fits the mean over the rock seeds material.seed .. + N - 1 of a heterogeneous
