@@ -10,8 +10,12 @@ case (model.sharpness = 0) is calibrated with the smooth model `--sharpness` (de
 By default a fit is a global search (35 generations of 16 CMA-ES samples, float32 runs,
 `--search`, calibration/search.py; where one forward run is at most 5e6 particle-steps), then
 Levenberg-Marquardt on forward differences (`--mode fd`), twice (`--multi-start 2`: the second
-search with the next seed and twice the population; the lower loss kept); `--search 0` (and a
-larger run) fits once from 4 screened starts. The stations end, with the run, at 1 +
+search with the next seed and twice the population; the lower loss kept); a larger run, up
+to 2e7 particle-steps, searches 8 generations of 8 and fits once; `--search 0` (and a still
+larger run) fits once from 4 screened starts. With `--noise-mpa`, a best fit that fails the
+misfit test is followed by a scan of its worst-determined parameter (`--scan 25`: 51 runs 2 %
+apart, the others held) and a fit from the scan's lowest point where it is lower
+(calibration/scan.py). The stations end, with the run, at 1 +
 `--post-drop` (0.75) times the first strain past the peak below half of it (`--window auto`,
 default; calibration/parts.py) or cover the whole curve (`--window full`). `--joint
 'CASE.toml;CURVE.csv;SECTION.KEY=VALUE'` adds curves that share the fitted parameters (another
@@ -37,7 +41,6 @@ import argparse
 import json
 import math
 import sys
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -136,11 +139,6 @@ def _optimizer(args):
     return optax.adam(rate)
 
 
-def _residuals_mpa(parts, stresses_pa) -> list[np.ndarray]:
-    """Station residuals (MPa), simulated minus measured, of each curve's station stress."""
-    return [(y - p.station_stress) / 1e6 for y, p in zip(stresses_pa, parts, strict=True)]
-
-
 def _realization(args, problem, z, stats: dict[str, Any]) -> dict[str, Any] | None:
     """calibration/realization.py's spread around a fit that fails the misfit test (`stats`:
     its `misfit.statistics`); None for a fit that passes it, and with --realization 0."""
@@ -152,21 +150,19 @@ def _realization(args, problem, z, stats: dict[str, Any]) -> dict[str, Any] | No
                               workers=starts.workers(args))
 
 
-def _restart_rule(args, parts) -> tuple[Callable | None, list[dict]]:
-    """With --noise-mpa (and no ensemble): the rule that ends the restarts (`misfit.agree`:
-    two fits that pass the noise test of calibration/misfit.py with chi^2 within 9), and the
-    list it fills with each fit's misfit statistics (one forward run per curve and fit)."""
-    stats: list[dict] = []
-    if args.ensemble or args.noise_mpa is None:
-        return None, stats
-    from calibration import misfit
+def _scan(args, problem, parts, fits, out: Path, scan_problem):
+    """`--scan K` with --noise-mpa: calibration/scan.py's scan after a best fit that fails the
+    misfit test (its refit from fit_state_scan.json); `fits` unchanged otherwise."""
+    from calibration import fit, misfit, scan
 
-    def stop(results) -> bool:
-        r = _residuals_mpa(parts, [p.problem.stress(results[-1].z) for p in parts])
-        stats.append(misfit.statistics(r, args.noise_mpa, len(results[-1].names)))
-        return misfit.agree(stats)
+    if not args.scan or args.ensemble or args.noise_mpa is None or misfit.at(
+            parts, fits.best.z, args.noise_mpa)["consistent"]:
+        return fits
 
-    return stop, stats
+    kw = _fit_kwargs(args, problem.names, "scan refit iteration")
+    return scan.rescue(problem, fits, lambda z: fit.fit(
+        problem, z, state_file=out / "fit_state_scan.json", **kw), points=args.scan,
+        workers=starts.workers(args), scan_problem=scan_problem)
 
 
 def _refit(args, problem, z0, out: Path, k: int):
@@ -194,12 +190,6 @@ def _profile(args, problem, z, rep, specs) -> dict | None:
                              iterations=iterations, scale=rep["covariance_scale"])
 
 
-def profile_lines(prof: dict, unit: str) -> list[str]:
-    from calibration import profile as profiling
-
-    return profiling.format_profile(prof, unit)
-
-
 def main_calibrate(args: argparse.Namespace) -> int:
     """Run the calibration described by parsed arguments; returns the exit status (0)."""
     options.check_args(args)
@@ -212,6 +202,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
         losses,
         plots,
         report,
+        scan,
         transforms,
     )
     from rocksph_jax.case import config
@@ -244,9 +235,13 @@ def main_calibrate(args: argparse.Namespace) -> int:
               f"{p.final_strain:.5g}, sharpness {p.case['model']['sharpness']:g}, "
               f"{p.problem.stations.n} stations up to {p.problem.stations.strain[-1]:.5g}")
     print(f"fit {problem.names} by {args.method} ({args.mode} mode)")
-    stop, restart_stats = _restart_rule(args, parts)
-    fits_done = starts.run_fits(args, problem, z0, out, _fit_kwargs(args, problem.names), stop,
-                                _search_problem(args, specs, given, problem))
+    from calibration import misfit
+
+    stop, restart_stats = (None, []) if args.ensemble or args.noise_mpa is None else (
+        misfit.restart_rule(parts, args.noise_mpa))
+    low = _search_problem(args, specs, given, problem)
+    fits_done = _scan(args, problem, parts, starts.run_fits(
+        args, problem, z0, out, _fit_kwargs(args, problem.names), stop, low), out, low)
     best, all_results, z_fit0 = fits_done.best, fits_done.results, fits_done.start
     if args.ensemble:
         parts, problem, best, noise = ensemble_cli.refresh(
@@ -257,9 +252,9 @@ def main_calibrate(args: argparse.Namespace) -> int:
     # each restart's test at the stated noise, in order, and whether two agreed
     restarts: dict[str, Any] = {"misfit": restart_stats, "agreed": False}
     if not args.ensemble and args.noise_mpa is not None:
-        from calibration import misfit, realization
+        from calibration import realization
 
-        res_mpa = _residuals_mpa(parts, [y for y, _, _ in fits])
+        res_mpa = misfit.residuals_mpa(parts, [y for y, _, _ in fits])
         stats = misfit.statistics(res_mpa, args.noise_mpa, len(specs))
         spread = _realization(args, problem, best.z, stats)  # None: not measured
         explained = spread is not None and realization.dominates(spread, args.noise_mpa)
@@ -273,6 +268,8 @@ def main_calibrate(args: argparse.Namespace) -> int:
         unconfirmed = misfit.confirmation(restart_stats)
         if unconfirmed is not None:
             rep["warnings"].append(unconfirmed)
+    if fits_done.scan is not None:
+        rep["warnings"].append(scan.note(fits_done.scan))
     interval_check.check_intervals(problem, best.z, rep, r, Jz)  # after the misfit test
     report.other_minima(rep, fits_done.values, fits_done.losses)
     prof = _profile(args, problem, best.z, rep, specs)
@@ -308,7 +305,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
         "laplace_std": dict(zip(problem.names, info["laplace_std"], strict=True)),
         "correlation": rep["correlation"],
         "sensitivity": info,
-        "search": fits_done.search,
+        "search": fits_done.search, "scan": fits_done.scan,
         "multi_start": [{"start": dict(zip(problem.names, q.history["values"][0], strict=True)),
                          "parameters": dict(zip(problem.names, q.values.tolist(), strict=True)),
                          "loss": q.loss, "status": q.status} for q in all_results],
@@ -365,7 +362,7 @@ def main_calibrate(args: argparse.Namespace) -> int:
         tmp.write_text(json.dumps(_jsonable(result), indent=1))
     text = report.format_report(rep, x0, specs)
     if prof is not None:
-        text += "\n" + "\n".join(profile_lines(prof, specs[prof["index"]].unit))
+        text += "\n" + "\n".join(profiling.format_profile(prof, specs[prof["index"]].unit))
     if bound is not None:
         text += "\n" + "\n".join(information.format_lines(bound, specs))
     with atomic_path(out / "report.txt") as tmp:

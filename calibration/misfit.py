@@ -27,7 +27,7 @@ other's intervals). A best fit that no other restart confirms gets a warning (`c
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -35,7 +35,7 @@ import numpy as np
 from calibration import report
 
 __all__ = ["REDCHI_MAX", "AGREE_DCHI2", "ADVICE", "noise_check", "statistics", "agree",
-           "confirmation"]
+           "confirmation", "residuals_mpa", "at", "restart_rule"]
 
 REDCHI_MAX = 1.5
 AGREE_DCHI2 = 9.0
@@ -102,3 +102,27 @@ def confirmation(stats: Sequence[dict[str, Any]]) -> str | None:
             f"at the stated noise; {other}, agreement needs <= {AGREE_DCHI2:g}): it may not "
             "be the global minimum and its intervals describe its own basin; raise "
             "--multi-start")
+
+
+def residuals_mpa(parts, stresses_pa) -> list[np.ndarray]:
+    """Station residuals (MPa), simulated minus measured, of each curve's station stress (Pa;
+    `parts`: the fit's `calibration.parts` curves)."""
+    return [(y - p.station_stress) / 1e6 for y, p in zip(stresses_pa, parts, strict=True)]
+
+
+def at(parts, z, noise_mpa: float) -> dict[str, Any]:
+    """`statistics` of the fit's curves at latent z (one forward run per curve)."""
+    r = residuals_mpa(parts, [p.problem.stress(z) for p in parts])
+    return statistics(r, noise_mpa, len(parts[0].problem.names))
+
+
+def restart_rule(parts, noise_mpa: float) -> tuple[Callable[[list], bool], list[dict]]:
+    """The rule that ends the restarts (`agree`) on each new fit's `statistics` (FitResults in
+    order), and the list it fills with them."""
+    stats: list[dict] = []
+
+    def stop(results) -> bool:
+        stats.append(at(parts, results[-1].z, noise_mpa))
+        return agree(stats)
+
+    return stop, stats

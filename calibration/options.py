@@ -6,11 +6,12 @@ from __future__ import annotations
 import argparse
 import math
 
-from calibration import ensemble_cli
+from calibration import ensemble_cli, scan
 
 __all__ = ["DEFAULT_SHARPNESS", "DEFAULT_WINDOW", "DEFAULT_POST_DROP", "DEFAULT_MULTI_START",
            "DEFAULT_ITERATIONS", "DEFAULT_SCREEN", "DEFAULT_SEARCH",
-           "DEFAULT_SEARCH_POPULATION", "SEARCH_MAX_PARTICLE_STEPS", "add_arguments",
+           "DEFAULT_SEARCH_POPULATION", "SEARCH_MAX_PARTICLE_STEPS", "SHORT_SEARCH",
+           "SHORT_SEARCH_MAX_PARTICLE_STEPS", "add_arguments",
            "resolve_defaults", "resolve_search", "check_args", "command_line", "parse_joint",
            "bounded", "loss_weights"]
 
@@ -32,6 +33,11 @@ DEFAULT_SEARCH_POPULATION = 16
 # the search is the default up to this size of one forward run (particles x steps, all curves):
 # its 561 runs take ~12 min at the ~800-particle twin's 2.2 M on 2 CPU cores, ~30 min here
 SEARCH_MAX_PARTICLE_STEPS = 5_000_000
+# above it and up to the next size, a short search (generations, population) and one fit: on
+# the joint two-rate ~800-particle twin (7.6e6) it fixes the tensile strength within 1 %
+# (docs/calibration.md "The ~800-particle twin at two rates"), the scan after it finds m
+SHORT_SEARCH = (8, 8)
+SHORT_SEARCH_MAX_PARTICLE_STEPS = 20_000_000
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -67,7 +73,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         f"fit starts from its best point and --screen is not used (default "
                         f"{DEFAULT_SEARCH} where one forward run is at most "
                         f"{SEARCH_MAX_PARTICLE_STEPS:.0e} particle-steps or another --search-* "
-                        f"option is given, else 0, and 0 with --ensemble; 0: none)")
+                        f"option is given, {SHORT_SEARCH[0]} generations of {SHORT_SEARCH[1]} "
+                        f"up to {SHORT_SEARCH_MAX_PARTICLE_STEPS:.0e}, else 0, and 0 with "
+                        f"--ensemble; 0: none)")
     p.add_argument("--search-population", type=int, default=None, metavar="N",
                    help=f"CMA-ES samples per generation (default {DEFAULT_SEARCH_POPULATION})")
     p.add_argument("--search-realizations", type=int, default=0, metavar="K",
@@ -152,6 +160,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="weight of a loss term (repeatable, >= 0): curve (1), peak_stress (1), "
                         "peak_strain (0.5), modulus (0.1), and the post-peak features "
                         "drop_strain, residual, energy (0 each); see docs/calibration.md")
+    p.add_argument("--scan", type=int, default=scan.DEFAULT_POINTS, metavar="K",
+                   help=f"with --noise-mpa, after a best fit that fails the misfit test: the "
+                        f"loss along the worst-determined parameter at 2K + 1 latent points "
+                        f"{scan.DEFAULT_STEP:g} apart (~2 %%), the others held, and a fit from "
+                        f"the lowest where it is below the fit's; the lower fit kept "
+                        f"(calibration/scan.py; default {scan.DEFAULT_POINTS}; 0: off)")
     p.add_argument("--profile", type=int, default=0, metavar="K",
                    help="after the fit, profile the worst-determined parameter: refit the "
                         "others with it pinned at K latent steps each side (1-5: +-2.5, 5, "
@@ -181,24 +195,33 @@ def resolve_defaults(args: argparse.Namespace) -> None:
 
 def resolve_search(args: argparse.Namespace, particle_steps: int) -> None:
     """--search not given: DEFAULT_SEARCH generations where one forward run (all curves) is at
-    most SEARCH_MAX_PARTICLE_STEPS particle-steps or another search option was given, else 0
-    with a line saying so; then --search-population DEFAULT_SEARCH_POPULATION, --multi-start
-    DEFAULT_MULTI_START and --search-dtype float32 with a search (1 and case without). In
-    `args`, in place."""
+    most SEARCH_MAX_PARTICLE_STEPS particle-steps or another search option was given, the
+    SHORT_SEARCH up to SHORT_SEARCH_MAX_PARTICLE_STEPS, else 0, with a line saying so; then
+    --search-population DEFAULT_SEARCH_POPULATION (the short search's), --multi-start
+    DEFAULT_MULTI_START (1 with the short search) and --search-dtype float32 with a search (1
+    and case without). In `args`, in place."""
+    short = False
     if args.search is None:
         asked = (args.search_population is not None or args.search_dtype is not None
                  or args.search_realizations)
         args.search = DEFAULT_SEARCH if asked or particle_steps <= SEARCH_MAX_PARTICLE_STEPS else 0
-        if not args.search:
+        if not args.search and particle_steps <= SHORT_SEARCH_MAX_PARTICLE_STEPS:
+            args.search, short = SHORT_SEARCH[0], True
+            print(f"a short search: one forward run is {particle_steps:.3g} particle-steps, "
+                  f"over the {SEARCH_MAX_PARTICLE_STEPS:.3g} up to which the full one is the "
+                  f"default; {SHORT_SEARCH[0]} generations of {SHORT_SEARCH[1]} and one fit "
+                  f"(--search {DEFAULT_SEARCH} runs the full one)")
+        elif not args.search:
             print(f"no search: one forward run is {particle_steps:.3g} particle-steps, over the "
-                  f"{SEARCH_MAX_PARTICLE_STEPS:.3g} up to which the search is the default (its "
-                  f"{DEFAULT_SEARCH * DEFAULT_SEARCH_POPULATION + 1} runs would take hours on a "
+                  f"{SHORT_SEARCH_MAX_PARTICLE_STEPS:.3g} up to which a search is the default "
+                  f"(the full one's {DEFAULT_SEARCH * DEFAULT_SEARCH_POPULATION + 1} runs would "
+                  f"take hours on a "
                   f"CPU); fitting from {args.screen} screened starts (--search "
                   f"{DEFAULT_SEARCH} runs it)")
     if args.search_population is None and args.search:
-        args.search_population = DEFAULT_SEARCH_POPULATION
+        args.search_population = SHORT_SEARCH[1] if short else DEFAULT_SEARCH_POPULATION
     if args.multi_start is None:
-        args.multi_start = DEFAULT_MULTI_START if args.search else 1
+        args.multi_start = DEFAULT_MULTI_START if args.search and not short else 1
     if args.search_dtype is None:
         args.search_dtype = "float32" if args.search else "case"
 
@@ -211,6 +234,8 @@ def check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--iterations = {args.iterations} is out of range: allowed >= 0")
     if args.stations < 4:
         raise ValueError(f"--stations = {args.stations} is out of range: allowed >= 4")
+    if not 0 <= args.scan <= 200:
+        raise ValueError(f"--scan = {args.scan} is out of range: allowed 0 (off) to 200")
     if not 0 <= args.profile <= 5:
         raise ValueError(f"--profile = {args.profile} is out of range: allowed 0 (none) to 5")
     if args.mode == "fd" and args.ensemble:

@@ -29,7 +29,8 @@ __all__ = ["Fits", "run_fits", "workers"]
 class Fits(NamedTuple):
     """What `run_fits` did: the best FitResult by loss, every fit, the best fit's start
     (latent), its search record (or None), and every point evaluated by the searches and
-    the fits: values (E, P) in user units, losses (E,) (for `report.other_minima`)."""
+    the fits: values (E, P) in user units, losses (E,) (for `report.other_minima`); `scan`:
+    the record of `calibration.scan.rescue` where it ran after them."""
 
     best: Any
     results: list
@@ -37,6 +38,7 @@ class Fits(NamedTuple):
     search: dict | None
     values: np.ndarray
     losses: np.ndarray
+    scan: dict | None = None  # calibration/scan.py's record, where it ran
 
 
 def _fits(problem, best, results, start, search, records) -> Fits:

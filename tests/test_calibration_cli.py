@@ -19,8 +19,9 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 
 # the tests below exercise one piece each on a fit from the given start: no global search, the
-# jacfwd Jacobian (an `extra` --search / --mode after these overrides them)
-PIECE = ("--search", "0", "--mode", "forward")
+# jacfwd Jacobian, no scan after a fit short of the noise (an `extra` --search / --mode /
+# --scan after these overrides them)
+PIECE = ("--search", "0", "--mode", "forward", "--scan", "0")
 
 
 def _argv(out: Path, *extra: str, fit: str = ",".join(make_synthetic.TRUTH)) -> list[str]:
@@ -32,7 +33,8 @@ def _argv(out: Path, *extra: str, fit: str = ",".join(make_synthetic.TRUTH)) -> 
 def test_defaults_search_first_then_lm_on_forward_differences(capsys):
     """Without options a fit is the global search (35 generations of 16, float32 runs) and LM on
     forward differences, twice (--multi-start 2), on the auto window, up to
-    SEARCH_MAX_PARTICLE_STEPS per forward run; a larger run fits once
+    SEARCH_MAX_PARTICLE_STEPS per forward run; up to SHORT_SEARCH_MAX_PARTICLE_STEPS a short
+    search (8 generations of 8) and one fit; a larger run fits once
     from the screened starts and says so, unless a search option asks for it; with --ensemble
     (N runs per evaluation) no search and jacfwd; every option given is kept, and the explicit
     command line names the resolved values."""
@@ -60,10 +62,18 @@ def test_defaults_search_first_then_lm_on_forward_differences(capsys):
                      ("--window", "auto")):
         assert cmd[cmd.index(opt) + 1] == val
     capsys.readouterr()
-    big = resolved(bare, large)
+    mid = resolved(bare, large)  # a short search and one fit (the joint two-rate twin's size)
+    assert (mid.search, mid.search_population, mid.search_dtype, mid.multi_start) == (
+        8, 8, "float32", 1)
+    assert options.SHORT_SEARCH == (8, 8) and "a short search: one forward run is 5e+06" in (
+        capsys.readouterr().out)
+    assert resolved(bare, options.SHORT_SEARCH_MAX_PARTICLE_STEPS).search == 8
+    capsys.readouterr()
+    big = resolved(bare, options.SHORT_SEARCH_MAX_PARTICLE_STEPS + 1)
     assert (big.search, big.search_population, big.search_dtype, big.mode, big.multi_start) == (
         0, None, "case", "fd", 1)
     assert "no search: one forward run is" in capsys.readouterr().out
+    assert big.scan == 25  # the scan after a fit short of the stated noise (--noise-mpa only)
     asked = resolved([*bare, "--search-population", "8"], large)
     assert (asked.search, asked.search_population, asked.search_dtype) == (35, 8, "float32")
     ens = resolved([*bare, "--ensemble", "2"])
