@@ -16,7 +16,8 @@ spread does not see a pit that narrow. A grid does:
   on the fit, the others held; one forward run each (`workers` at once), in the search's
   precision;
 * where a grid point's loss is below the centre's, a fit from the lowest one (the fit's own
-  method and precision); the lower of the two fits is kept (`Fits.best`), both are recorded.
+  method and precision); the lower of the two fits is kept (`Fits.best`); the refit is
+  recorded in the scan's record, not among `Fits.results` (the restarts).
 
 The scan costs 2K forward runs (all curves) plus the refit; it runs only when the best fit
 fails the misfit test, so a fit that reaches the stated noise is never moved by it.
@@ -49,7 +50,8 @@ def scan(loss: Callable[[np.ndarray], float], z: np.ndarray, index: int, *,
          points: int = DEFAULT_POINTS, step: float = DEFAULT_STEP,
          workers: int = 1) -> dict[str, Any]:
     """`loss` (latent (P,) -> float) at z with z[index] moved by the offsets
-    step * (-points .. points): {"index", "offsets" (2 points + 1,), "losses"}."""
+    step * (-points .. points): {"index", "offsets" (2 points + 1,), "losses", "points" (the
+    latent grid, 2 points + 1 arrays (P,))}."""
     from calibration import search
 
     offsets = step * np.arange(-points, points + 1, dtype=np.float64)
