@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rocksph_jax.sph.gather import UNROLL_BATCH, take
+from rocksph_jax.sph.gather import UNROLL_BATCH, materialise, take
 
 N, K, F = 30, 6, 3
 RNG = np.random.default_rng(7)
@@ -80,11 +80,27 @@ def test_bad_input():
 
 
 def test_materialise_is_the_identity_in_value_and_derivatives():
-    from rocksph_jax.sph.gather import materialise
-
     np.testing.assert_array_equal(jax.jit(materialise)(A), A)
     f = lambda th: jnp.sum(jnp.sin(materialise(A * th)) ** 2)  # noqa: E731
     g = lambda th: jnp.sum(jnp.sin(A * th) ** 2)  # noqa: E731
     assert jax.grad(f)(0.7) == pytest.approx(float(jax.grad(g)(0.7)), rel=1e-13)
     assert jax.jacfwd(f)(0.7) == pytest.approx(float(jax.jacfwd(g)(0.7)), rel=1e-13)
     np.testing.assert_array_equal(jax.vmap(materialise)(jnp.stack([A, 2 * A])), [A, 2 * A])
+
+
+def test_materialise_keeps_integer_index_maps():
+    # the ghost band's back map: an int array, written by the scatter itself (no tangent),
+    # equal in value and dtype, also under vmap and inside a differentiated function
+    back = jnp.array([3, 0, 2, 2, 1], jnp.int32)
+    out = materialise(back)
+    assert out.dtype == jnp.int32
+    np.testing.assert_array_equal(np.asarray(out), np.asarray(back))
+    batched = jax.vmap(materialise)(jnp.stack([back, back[::-1]]))
+    np.testing.assert_array_equal(np.asarray(batched[1]), np.asarray(back[::-1]))
+    vals = jnp.arange(4.0)
+
+    def f(s):
+        idx = materialise(jnp.argsort(vals * s).astype(jnp.int32))
+        return jnp.sum(take(vals * s, idx) ** 2)
+
+    np.testing.assert_allclose(float(jax.grad(f)(2.0)), 2 * 2.0 * float(jnp.sum(vals**2)))

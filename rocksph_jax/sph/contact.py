@@ -45,7 +45,7 @@ import jax
 import jax.numpy as jnp
 
 from rocksph_jax.sph import kernels, smooth
-from rocksph_jax.sph.gather import take
+from rocksph_jax.sph.gather import materialise, take
 from rocksph_jax.sph.loading import platen_displacement, platen_velocity
 from rocksph_jax.sph.state import YY, Model, Params
 
@@ -247,7 +247,9 @@ def _band(model: Model, g_bot: jax.Array, g_top: jax.Array, capacity: int):
     # unused rows: a real particle (the last), ignored
     rows = jnp.full((m,), n - 1, jnp.int32).at[jnp.where(near, pos - 1, m)].set(
         jnp.arange(n, dtype=jnp.int32), mode="drop")
-    return rows, back.astype(jnp.int32), pos[-1] > m
+    # `back` in its own buffer: else the gaps, the cumsum and this select are recomputed
+    # inside each of the ~13 gathers that map the band's sums back (17 % of the step)
+    return rows, materialise(back.astype(jnp.int32)), pos[-1] > m
 
 
 def _compressive(x: jax.Array, sharpness: float | None) -> jax.Array:

@@ -45,7 +45,14 @@ def take(a: jax.Array, idx: jax.Array) -> jax.Array:
 def materialise(a: jax.Array) -> jax.Array:
     """a (N, ...) unchanged in value, in its own buffer: per-particle results that the pair
     passes broadcast over the K slots (the stress of particle i) are then computed once per
-    particle, not once per slot (see `_materialised`). Differentiable and batchable as `take`."""
+    particle, not once per slot (see `_materialised`). Differentiable and batchable as `take`.
+    An integer a (an index map, no tangent) is written by the scatter itself: its producer then
+    runs once, not inside every gather that reads the indices."""
+    a = jnp.asarray(a)
+    if jnp.issubdtype(a.dtype, jnp.integer):
+        flat = a.reshape(a.shape[0], -1)
+        cols = [_materialised(flat[:, c]) for c in range(flat.shape[1])]
+        return jnp.stack(cols, axis=-1).reshape(a.shape)
     return take(a, jnp.arange(a.shape[0], dtype=jnp.int32))
 
 
