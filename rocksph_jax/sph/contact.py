@@ -248,7 +248,8 @@ def _band(model: Model, g_bot: jax.Array, g_top: jax.Array, capacity: int):
     rows = jnp.full((m,), n - 1, jnp.int32).at[jnp.where(near, pos - 1, m)].set(
         jnp.arange(n, dtype=jnp.int32), mode="drop")
     # `back` in its own buffer: else the gaps, the cumsum and this select are recomputed
-    # inside each of the ~13 gathers that map the band's sums back (17 % of the step)
+    # inside each of the ~13 gathers that map the band's sums back (in one trace 0.5 of 2.9 ms
+    # of the forward step's kernel time; measured effect: the Jacobian 8-11 % faster)
     return rows, materialise(back.astype(jnp.int32)), pos[-1] > m
 
 
