@@ -50,9 +50,7 @@ def materialise(a: jax.Array) -> jax.Array:
     runs once, not inside every gather that reads the indices."""
     a = jnp.asarray(a)
     if jnp.issubdtype(a.dtype, jnp.integer):
-        flat = a.reshape(a.shape[0], -1)
-        cols = [_materialised(flat[:, c]) for c in range(flat.shape[1])]
-        return jnp.stack(cols, axis=-1).reshape(a.shape)
+        return jnp.stack(_per_column(a, _materialised), axis=-1).reshape(a.shape)
     return take(a, jnp.arange(a.shape[0], dtype=jnp.int32))
 
 
@@ -67,9 +65,14 @@ def _materialised(col: jax.Array) -> jax.Array:
     return jnp.zeros_like(col).at[rows].set(col, unique_indices=True, indices_are_sorted=True)
 
 
-def _columns(a: jax.Array, idx: jax.Array) -> jax.Array:
+def _per_column(a: jax.Array, fn) -> list[jax.Array]:
+    """fn applied to each column (N,) of a (N, ...) flattened to (N, F)."""
     flat = a.reshape(a.shape[0], -1)
-    cols = [jnp.take(_materialised(flat[:, c]), idx, mode="clip") for c in range(flat.shape[1])]
+    return [fn(flat[:, c]) for c in range(flat.shape[1])]
+
+
+def _columns(a: jax.Array, idx: jax.Array) -> jax.Array:
+    cols = _per_column(a, lambda col: jnp.take(_materialised(col), idx, mode="clip"))
     return jnp.stack(cols, axis=-1).reshape(idx.shape + a.shape[1:])
 
 
