@@ -68,3 +68,37 @@ def test_gradient_of_linear_field(corrected):
         np.testing.assert_allclose(g[centre], A, rtol=2e-2)
         corner = int(np.argmin(np.sum(np.asarray(X0) ** 2, axis=1)))
         assert np.max(np.abs(g[corner] - A)) > 0.2  # kernel deficiency at a free corner
+
+
+def test_pair_terms_out_slots_are_exact_zeros_with_finite_derivatives():
+    """pair_terms: the kernel's value and gradient on pairs, exactly 0 on slots that are out
+    (padded r2 = 0, masked, gated off), and no NaN in forward or reverse mode through them."""
+    h = 1.3e-3
+    r2 = jnp.asarray([0.0, (0.5 * h) ** 2, (1.5 * h) ** 2, (1.9 * h) ** 2, (0.7 * h) ** 2],
+                     jnp.float64)
+    ok = jnp.asarray([False, True, True, True, False])
+    r, w, f = kernels.pair_terms(r2, ok, h)
+    rs = np.sqrt(np.asarray(r2))
+    sel = np.asarray(ok)
+    np.testing.assert_allclose(np.asarray(r)[sel], rs[sel], rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(w)[sel], np.asarray(kernels.w(jnp.asarray(rs), h))[sel],
+                               rtol=1e-14)
+    dw = np.asarray(kernels.dw_dr(jnp.asarray(rs[sel]), h)) / rs[sel]
+    np.testing.assert_allclose(np.asarray(f)[sel], dw, rtol=1e-14)
+    assert np.all(np.asarray(w)[~sel] == 0.0) and np.all(np.asarray(f)[~sel] == 0.0)
+    assert np.all(np.asarray(r)[~sel] > 2.0 * h)  # outside the support
+
+    def loss(x):
+        _, w_, f_ = kernels.pair_terms(x, ok, h)
+        return jnp.sum(w_ * h**2) + jnp.sum(f_ * h**4)
+
+    g = np.asarray(jax.grad(loss)(r2))
+    t = np.asarray(jax.jvp(loss, (r2,), (jnp.ones_like(r2),))[1])
+    assert np.all(np.isfinite(g)) and np.isfinite(t)
+    assert np.all(g[~sel] == 0.0)  # no cotangent reaches an out slot
+    # the pair slots' derivative against central differences (float64, step 1e-6 of r2)
+    for i in np.flatnonzero(sel):
+        e = np.zeros(5)
+        e[i] = 1e-6 * float(r2[i])
+        fd = (float(loss(r2 + e)) - float(loss(r2 - e))) / (2 * e[i])
+        assert abs(g[i] - fd) <= 1e-6 * abs(fd) + 1e-9 / h**2

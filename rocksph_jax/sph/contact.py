@@ -339,10 +339,8 @@ def ghost_pairs(
     ry = side[:, None] * gsum
     r2 = rx * rx + gsum * gsum
     ok = (pair_gate > 0) & (gsum > 0) & (r2 < 4.0 * h * h)
-    # double where: inactive slots never reach sqrt or a division
-    r = jnp.sqrt(jnp.where(ok, r2, h * h))
-    w = jnp.where(ok, pair_gate * kernels.w(r, h), 0.0)
-    f = jnp.where(ok, pair_gate * kernels.dw_dr(r, h) / r, 0.0)
+    r, w, f = kernels.pair_terms(r2, ok, h)
+    w, f = pair_gate * w, pair_gate * f
     speed = platen_velocity(time_s, params.platen_speed_m_s, params.ramp_time_s)
     wall_vy = jnp.where(top, -speed, jnp.zeros_like(speed)).astype(dtype)
     return Ghosts(idx_g, rx, ry, r, w, f * rx, f * ry, wall_vy, top, gate, rows, back, overflow)

@@ -11,7 +11,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-__all__ = ["w", "dw_dr", "norm_2d"]
+__all__ = ["w", "dw_dr", "norm_2d", "pair_terms"]
 
 
 def norm_2d(h: float) -> float:
@@ -36,3 +36,21 @@ def dw_dr(r: jax.Array, h: float) -> jax.Array:
     outer = -0.5 * jnp.maximum(2.0 - q, 0.0) ** 2
     return norm_2d(h) / h * jnp.where(q < 1.0, inner, outer)
 
+
+# where a slot is out (padded, coincident, gated off) its distance is set to this many h: past
+# the support 2h, so W and dW/dr are exactly 0 there without a further mask
+OUT_OF_SUPPORT_H = 3.0
+
+
+def pair_terms(r2: jax.Array, ok: jax.Array, h: float) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(r, W(r), dW/dr / r) of the slots (any shape): r2 the squared pair distances (m^2), ok
+    where a slot is a pair (bool, same shape).
+
+    r = sqrt(r2) where ok, else OUT_OF_SUPPORT_H * h: the select comes before the sqrt and the
+    division, so a padded slot (r2 = 0) meets neither and its tangents and cotangents stay 0
+    (no 0 * inf), and as r is then outside the support, W and dW/dr vanish there exactly with no
+    second select. One select on r2, not three on the results: XLA:CPU then fuses r2 and the
+    pair mask into r instead of writing each as an (N, K) plane (docs/performance.md, Speed
+    XIII). Units: r m, W 1/m^2, dW/dr / r 1/m^4."""
+    r = jnp.sqrt(jnp.where(ok, r2, (OUT_OF_SUPPORT_H * h) ** 2))
+    return r, w(r, h), dw_dr(r, h) / r

@@ -89,10 +89,7 @@ def pair_geometry(model: Model, X0: jax.Array, u: jax.Array, nbrs: NeighbourList
     ry = (X0[:, 1:2] - x0y) + (u[:, 1:2] - uy)
     r2 = rx * rx + ry * ry
     ok = mask & (r2 > 0)
-    # double where: padded slots (r = 0) never reach sqrt or a division
-    r = jnp.sqrt(jnp.where(ok, r2, h * h))
-    w = jnp.where(ok, kernels.w(r, h), 0.0)
-    f = jnp.where(ok, kernels.dw_dr(r, h) / r, 0.0)
+    r, w, f = kernels.pair_terms(r2, ok, h)
     return Pairs(idx, ok, rx, ry, r, w, f * rx, f * ry)
 
 
