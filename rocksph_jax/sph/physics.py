@@ -228,11 +228,15 @@ def _pair_force(model, params, s_i, s_j, R_i, R_j, w, gx, gy, vx, vy, rx, ry, r,
                          for s, a, b in zip((sxx, syy, sxy), R_i, R_j, strict=True))
     h = model.h_m
     vr = vx * rx + vy * ry
-    phi = h * jnp.minimum(vr, 0.0) / (r * r + AV_ETA2 * h * h)
-    rho_bar = 0.5 * (rho_i[:, None] + rho_j)
-    c = params.p_wave_speed_m_s
-    pi_ij = (-params.av_alpha * c * phi + params.av_beta * phi * phi) / rho_bar
-    return (sxx - pi_ij) * gx + sxy * gy, sxy * gx + (syy - pi_ij) * gy
+    # Monaghan viscosity Pi_ij = (-alpha c phi + beta phi^2) / rho_bar, phi = h min(vr, 0) / q,
+    # q = r^2 + eta^2 h^2, rho_bar = (rho_i + rho_j) / 2, over one denominator and divided in
+    # each force component: XLA:CPU writes a division that has several readers out as an (M, K)
+    # plane, and a division with one reader fuses into the pass (docs/performance.md, Speed XIII)
+    hm = h * jnp.minimum(vr, 0.0)
+    q = r * r + AV_ETA2 * h * h
+    num = 2.0 * hm * (params.av_beta * hm - params.av_alpha * params.p_wave_speed_m_s * q)
+    den = q * q * (rho_i[:, None] + rho_j)  # Pi_ij = num / den
+    return sxx * gx + sxy * gy - num * gx / den, sxy * gx + syy * gy - num * gy / den
 
 
 def _stress_terms(model: Model, params: Params, rho: jax.Array, sigma_eff: jax.Array,
