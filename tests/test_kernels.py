@@ -74,31 +74,37 @@ def test_pair_terms_out_slots_are_exact_zeros_with_finite_derivatives():
     """pair_terms: the kernel's value and gradient on pairs, exactly 0 on slots that are out
     (padded r2 = 0, masked, gated off), and no NaN in forward or reverse mode through them."""
     h = 1.3e-3
-    r2 = jnp.asarray([0.0, (0.5 * h) ** 2, (1.5 * h) ** 2, (1.9 * h) ** 2, (0.7 * h) ** 2],
-                     jnp.float64)
+    ang = jnp.asarray([0.3, 1.1, 2.0, 4.0, 5.5], jnp.float64)
+    dist = jnp.asarray([0.0, 0.5 * h, 1.5 * h, 1.9 * h, 0.7 * h], jnp.float64)
     ok = jnp.asarray([False, True, True, True, False])
-    r, w, f = kernels.pair_terms(r2, ok, h)
-    rs = np.sqrt(np.asarray(r2))
     sel = np.asarray(ok)
-    np.testing.assert_allclose(np.asarray(r)[sel], rs[sel], rtol=1e-15)
-    np.testing.assert_allclose(np.asarray(w)[sel], np.asarray(kernels.w(jnp.asarray(rs), h))[sel],
-                               rtol=1e-14)
-    dw = np.asarray(kernels.dw_dr(jnp.asarray(rs[sel]), h)) / rs[sel]
-    np.testing.assert_allclose(np.asarray(f)[sel], dw, rtol=1e-14)
-    assert np.all(np.asarray(w)[~sel] == 0.0) and np.all(np.asarray(f)[~sel] == 0.0)
-    assert np.all(np.asarray(r)[~sel] > 2.0 * h)  # outside the support
+
+    def terms(d):
+        rx, ry = d * jnp.cos(ang), d * jnp.sin(ang)
+        return kernels.pair_terms(rx * rx + ry * ry, ok, h, rx, ry)
+
+    r, w, gx, gy = (np.asarray(a) for a in terms(dist))
+    d = np.asarray(dist)[sel]
+    np.testing.assert_allclose(r[sel], d, rtol=1e-15)
+    np.testing.assert_allclose(w[sel], np.asarray(kernels.w(jnp.asarray(d), h)), rtol=1e-14)
+    dw = np.asarray(kernels.dw_dr(jnp.asarray(d), h))
+    np.testing.assert_allclose(gx[sel], dw * np.cos(np.asarray(ang)[sel]), rtol=1e-13)
+    np.testing.assert_allclose(gy[sel], dw * np.sin(np.asarray(ang)[sel]), rtol=1e-13)
+    for a in (w, gx, gy):
+        assert np.all(a[~sel] == 0.0)
+    assert np.all(r[~sel] > 2.0 * h)  # outside the support
 
     def loss(x):
-        _, w_, f_ = kernels.pair_terms(x, ok, h)
-        return jnp.sum(w_ * h**2) + jnp.sum(f_ * h**4)
+        _, w_, gx_, gy_ = terms(x)
+        return jnp.sum(w_ * h**2) + jnp.sum((gx_ + 2.0 * gy_) * h**3)
 
-    g = np.asarray(jax.grad(loss)(r2))
-    t = np.asarray(jax.jvp(loss, (r2,), (jnp.ones_like(r2),))[1])
+    g = np.asarray(jax.grad(loss)(dist))
+    t = np.asarray(jax.jvp(loss, (dist,), (jnp.ones_like(dist),))[1])
     assert np.all(np.isfinite(g)) and np.isfinite(t)
     assert np.all(g[~sel] == 0.0)  # no cotangent reaches an out slot
-    # the pair slots' derivative against central differences (float64, step 1e-6 of r2)
+    # the pair slots' derivative against central differences (float64, step 1e-6 of r)
     for i in np.flatnonzero(sel):
         e = np.zeros(5)
-        e[i] = 1e-6 * float(r2[i])
-        fd = (float(loss(r2 + e)) - float(loss(r2 - e))) / (2 * e[i])
-        assert abs(g[i] - fd) <= 1e-6 * abs(fd) + 1e-9 / h**2
+        e[i] = 1e-6 * float(dist[i])
+        fd = (float(loss(dist + e)) - float(loss(dist - e))) / (2 * e[i])
+        assert abs(g[i] - fd) <= 1e-6 * abs(fd) + 1e-9 / h

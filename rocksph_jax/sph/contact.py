@@ -339,8 +339,8 @@ def ghost_pairs(
     ry = side[:, None] * gsum
     r2 = rx * rx + gsum * gsum
     ok = (pair_gate > 0) & (gsum > 0) & (r2 < 4.0 * h * h)
-    r, w, f = kernels.pair_terms(r2, ok, h)
-    w, f = pair_gate * w, pair_gate * f
+    r, w, gx, gy = kernels.pair_terms(r2, ok, h, rx, ry)
+    w, gx, gy = pair_gate * w, pair_gate * gx, pair_gate * gy
     speed = platen_velocity(time_s, params.platen_speed_m_s, params.ramp_time_s)
     wall_vy = jnp.where(top, -speed, jnp.zeros_like(speed)).astype(dtype)
-    return Ghosts(idx_g, rx, ry, r, w, f * rx, f * ry, wall_vy, top, gate, rows, back, overflow)
+    return Ghosts(idx_g, rx, ry, r, w, gx, gy, wall_vy, top, gate, rows, back, overflow)

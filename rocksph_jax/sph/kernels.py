@@ -42,15 +42,18 @@ def dw_dr(r: jax.Array, h: float) -> jax.Array:
 OUT_OF_SUPPORT_H = 3.0
 
 
-def pair_terms(r2: jax.Array, ok: jax.Array, h: float) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """(r, W(r), dW/dr / r) of the slots (any shape): r2 the squared pair distances (m^2), ok
-    where a slot is a pair (bool, same shape).
+def pair_terms(r2: jax.Array, ok: jax.Array, h: float, rx: jax.Array, ry: jax.Array
+               ) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """(r, W(r), grad_i W = (dW/dr) (x_i - x_j) / r, x and y) of the slots (any shape): r2 the
+    squared pair distances (m^2), ok where a slot is a pair (bool), rx, ry = x_i - x_j (m).
 
     r = sqrt(r2) where ok, else OUT_OF_SUPPORT_H * h: the select comes before the sqrt and the
     division, so a padded slot (r2 = 0) meets neither and its tangents and cotangents stay 0
     (no 0 * inf), and as r is then outside the support, W and dW/dr vanish there exactly with no
-    second select. One select on r2, not three on the results: XLA:CPU then fuses r2 and the
-    pair mask into r instead of writing each as an (N, K) plane (docs/performance.md, Speed
-    XIII). Units: r m, W 1/m^2, dW/dr / r 1/m^4."""
+    second select. One select on r2, not three on the results, and the division by r once in
+    each gradient component: XLA:CPU writes out as an (N, K) plane what has several readers and
+    contains a select or a division, so r^2, the pair mask and dW/dr / r are fused into r, gx
+    and gy instead (docs/performance.md, Speed XIII). Units: r m, W 1/m^2, grad W 1/m^3."""
     r = jnp.sqrt(jnp.where(ok, r2, (OUT_OF_SUPPORT_H * h) ** 2))
-    return r, w(r, h), dw_dr(r, h) / r
+    d = dw_dr(r, h)
+    return r, w(r, h), d * rx / r, d * ry / r

@@ -89,8 +89,8 @@ def pair_geometry(model: Model, X0: jax.Array, u: jax.Array, nbrs: NeighbourList
     ry = (X0[:, 1:2] - x0y) + (u[:, 1:2] - uy)
     r2 = rx * rx + ry * ry
     ok = mask & (r2 > 0)
-    r, w, f = kernels.pair_terms(r2, ok, h)
-    return Pairs(idx, ok, rx, ry, r, w, f * rx, f * ry)
+    r, w, gx, gy = kernels.pair_terms(r2, ok, h, rx, ry)
+    return Pairs(idx, ok, rx, ry, r, w, gx, gy)
 
 
 def _sum_k(a: jax.Array) -> jax.Array:
