@@ -173,9 +173,9 @@ class Ghosts:
 
     The table has one row per particle of `rows` (M,): the band of particles near the platens
     (`ghost_band`), or, with rows = None, every particle (M = N, the reference path).
-    idx (M, K+1); rx, ry (M, K+1) = x_i - x_ghost (m); r (M, K+1) safe norm; w and gx, gy
-    (M, K+1) kernel and grad_i W already multiplied by the pair's contact gate (0 on padded,
-    out-of-contact and out-of-range slots);
+    idx (M, K+1); rx, ry (M, K+1) = x_i - x_ghost (m); r (M, K+1) the distance (m), 3h on
+    inactive slots; w and gx, gy (M, K+1) kernel and grad_i W already multiplied by the pair's
+    contact gate (0 on padded, out-of-contact and out-of-range slots);
     wall_vy (M,) the y velocity of i's platen (m/s); top (M,) bool, i's platen is the top one;
     gate (M,) i's contact gate in [0, 1].
     back (N,) int: each particle's row in the table, M (a zero row, see `to_particles`) for the

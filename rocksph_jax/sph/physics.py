@@ -54,8 +54,8 @@ AS_FULL_DAMAGE = 0.5  # damage at which the "tension" artificial stress acts in 
 class Pairs:
     """Per-pair geometry, one (N, K) array per component (structure of arrays: XLA:CPU reads
     and fuses contiguous (N, K) planes, not interleaved (N, K, 2) ones; docs/performance.md).
-    idx, mask (N, K); rx, ry = x_i - x_j (m); r safe norm (m); w kernel (1/m^2) and gx, gy =
-    grad_i W (1/m^3), all zero on padded slots."""
+    idx, mask (N, K); rx, ry = x_i - x_j (m); r = |x_i - x_j| (m), 3h on padded slots
+    (`kernels.pair_terms`); w kernel (1/m^2) and gx, gy = grad_i W (1/m^3), zero on padded slots."""
 
     idx: jax.Array
     mask: jax.Array
