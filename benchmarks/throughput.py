@@ -32,7 +32,9 @@ runs the 45 deg case with the pieces added one at a time: "elastic45" (all failu
 friction, artificial stress and XSPH off), then +DP, +GK, +friction, +AS, +XSPH (= the full
 default model), then "weibull" (the full model with the per-particle Weibull flaws,
 material.heterogeneity = "weibull", in place of the continuum GK), and adds `cost_vs_elastic`
-to each row.
+to each row. Its rows are compared with each other, so all of them are compiled and loaded
+first and every round (`--repeats`) times each of them in turn: a phase of the machine then
+slows every piece alike, and the costs come from one round's conditions.
 """
 
 from __future__ import annotations
@@ -88,42 +90,47 @@ def _prepare(model_name: str, dx_mm: float, dtype: str, n_steps: int,
             "xla_math": "strict" if options is None else "reassociate", "walls": []}
 
 
-def measure(model_name: str, dx_mm: float, dtype: str, n_steps: int,
+def measure(specs: list[tuple[str, float, str, int]],
             variants: list[tuple[str, tuple[str, ...], bool]], repeats: int = 1) -> list[dict]:
-    """One row per variant (label, case overrides, strict math): every variant compiled and
-    loaded first, then `repeats` rounds that time each variant in turn (best kept), so that a
-    slow phase of a shared machine hits all of them alike."""
-    rows = [_prepare(model_name, dx_mm, dtype, n_steps, extra, strict)
-            for _, extra, strict in variants]
+    """One row per spec (model, dx mm, dtype, steps) and variant (label, case overrides, strict
+    math): every row compiled and loaded first, then `repeats` rounds that time each row in
+    turn (best kept), so that a slow phase of a shared machine hits all of them alike (the
+    pieces table compares its rows with each other: they must share the phases too)."""
+    jobs = [(spec, variant) for spec in specs for variant in variants]
+    prepared = [_prepare(m, dx, dt, n, extra, strict)
+                for (m, dx, dt, n), (_, extra, strict) in jobs]
     for _ in range(max(1, repeats)):
-        for r in rows:
+        for ((_, _, _, n_steps), _), r in zip(jobs, prepared, strict=True):
             s = r["setup"]
             t0 = time.perf_counter()
             r["out"] = jax.block_until_ready(r["sim"](s.model, s.params, r["state"], n_steps))
             r["walls"].append(time.perf_counter() - t0)
-    out = []
-    for (label, extra, _), r in zip(variants, rows, strict=True):
-        s, walls, n = r["setup"], sorted(r["walls"]), r["setup"].particles.n
-        wall = walls[0]
-        out.append({
-            "model": model_name,
-            "variant": label,
-            "sets": list(extra),
-            "xla_math": r["xla_math"],
-            "n_particles": n,
-            "dtype": dtype,
-            "n_steps": n_steps,
-            "wall_s": round(wall, 4),
-            "particle_steps_per_s": n * n_steps / wall,
-            "median_particle_steps_per_s": n * n_steps / statistics.median(walls),
-            "spread": walls[-1] / wall,  # slowest round / fastest
-            "wall_s_rounds": [round(w, 4) for w in r["walls"]],
-            "compile_s": round(r["first_s"] - wall, 2),  # the first call less one timed call
-            "neighbour_capacity": s.model.neighbour_capacity,
-            "overflow": bool(r["out"][0].nbrs.overflow),
-            "device": str(jax.devices()[0].device_kind),
-        })
-    return out
+    return [_row(spec, variant, r) for (spec, variant), r in zip(jobs, prepared, strict=True)]
+
+
+def _row(spec: tuple[str, float, str, int], variant: tuple[str, tuple[str, ...], bool],
+         r: dict) -> dict:
+    (model_name, _, dtype, n_steps), (label, extra, _) = spec, variant
+    s, walls, n = r["setup"], sorted(r["walls"]), r["setup"].particles.n
+    wall = walls[0]
+    return {
+        "model": model_name,
+        "variant": label,
+        "sets": list(extra),
+        "xla_math": r["xla_math"],
+        "n_particles": n,
+        "dtype": dtype,
+        "n_steps": n_steps,
+        "wall_s": round(wall, 4),
+        "particle_steps_per_s": n * n_steps / wall,
+        "median_particle_steps_per_s": n * n_steps / statistics.median(walls),
+        "spread": walls[-1] / wall,  # slowest round / fastest
+        "wall_s_rounds": [round(w, 4) for w in r["walls"]],
+        "compile_s": round(r["first_s"] - wall, 2),  # the first call less one timed call
+        "neighbour_capacity": s.model.neighbour_capacity,
+        "overflow": bool(r["out"][0].nbrs.overflow),
+        "device": str(jax.devices()[0].device_kind),
+    }
 
 
 def main(argv=None) -> int:
@@ -174,8 +181,12 @@ def main(argv=None) -> int:
     models = args.models.split(",")
     if args.pieces:
         models, sizes = list(PIECES), [(1.0, 200 if args.quick else 1000)]
-    rows = [row for m in models for dt in dtypes for dx, n in sizes
-            for row in measure(m, dx, dt, n, variants, args.repeats)]
+    if args.pieces:  # the pieces are compared with each other: all of them in every round
+        rows = measure([(m, dx, dt, n) for m in models for dt in dtypes for dx, n in sizes],
+                       variants, args.repeats)
+    else:
+        rows = [row for m in models for dt in dtypes for dx, n in sizes
+                for row in measure([(m, dx, dt, n)], variants, args.repeats)]
     if args.pieces:  # step cost of each cumulative model relative to the elastic one
         base = {label: next(r for r in rows if r["variant"] == label) for label, *_ in variants}
         for r in rows:
