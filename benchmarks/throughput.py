@@ -21,8 +21,8 @@ solver's own functions reorder sums: `rocksph_jax.sph.compile_options`).
 
 `--set KEY=VALUE` (repeatable) applies a case override to every row; `--versus "K=V ..."` runs
 every row a second time with those overrides as well (row label `versus`), so that a before /
-after table comes from one run on one machine; `--repeats N` times N rounds, each variant of a
-row once per round in turn (all compiled and loaded first), and keeps each variant's best; with
+after table comes from one run on one machine; `--repeats N` times N rounds, each row and
+variant once per round in turn (all compiled and loaded first), and keeps each one's best; with
 N > 1 the table adds the median rate and the spread (slowest / fastest round: on a shared
 machine one compiled program drifts by up to 1.75 x within a process, docs/performance.md
 Speed X), and the JSON the wall of every round (`wall_s_rounds`).
@@ -32,9 +32,8 @@ runs the 45 deg case with the pieces added one at a time: "elastic45" (all failu
 friction, artificial stress and XSPH off), then +DP, +GK, +friction, +AS, +XSPH (= the full
 default model), then "weibull" (the full model with the per-particle Weibull flaws,
 material.heterogeneity = "weibull", in place of the continuum GK), and adds `cost_vs_elastic`
-to each row. Its rows are compared with each other, so all of them are compiled and loaded
-first and every round (`--repeats`) times each of them in turn: a phase of the machine then
-slows every piece alike, and the costs come from one round's conditions.
+to each row. As in every table here, all rows are compiled and loaded first and every round
+(`--repeats`) times each of them in turn: a phase of the machine then slows every piece alike.
 """
 
 from __future__ import annotations
@@ -95,7 +94,7 @@ def measure(specs: list[tuple[str, float, str, int]],
     """One row per spec (model, dx mm, dtype, steps) and variant (label, case overrides, strict
     math): every row compiled and loaded first, then `repeats` rounds that time each row in
     turn (best kept), so that a slow phase of a shared machine hits all of them alike (the
-    pieces table compares its rows with each other: they must share the phases too)."""
+    table's rows are compared with each other: they must share the phases too)."""
     jobs = [(spec, variant) for spec in specs for variant in variants]
     prepared = [_prepare(m, dx, dt, n, extra, strict)
                 for (m, dx, dt, n), (_, extra, strict) in jobs]
@@ -181,12 +180,9 @@ def main(argv=None) -> int:
     models = args.models.split(",")
     if args.pieces:
         models, sizes = list(PIECES), [(1.0, 200 if args.quick else 1000)]
-    if args.pieces:  # the pieces are compared with each other: all of them in every round
-        rows = measure([(m, dx, dt, n) for m in models for dt in dtypes for dx, n in sizes],
-                       variants, args.repeats)
-    else:
-        rows = [row for m in models for dt in dtypes for dx, n in sizes
-                for row in measure([(m, dx, dt, n)], variants, args.repeats)]
+    # the rows are compared with each other (pieces, mixed / elastic, versus): all in every round
+    rows = measure([(m, dx, dt, n) for m in models for dt in dtypes for dx, n in sizes],
+                   variants, args.repeats)
     if args.pieces:  # step cost of each cumulative model relative to the elastic one
         base = {label: next(r for r in rows if r["variant"] == label) for label, *_ in variants}
         for r in rows:
